@@ -1,0 +1,1 @@
+"""Shatterbox front ends: command line (and later viewers, recorder, sandbox app)."""

@@ -1,0 +1,75 @@
+"""`shatterbox run`: headless simulation with a progress bar, writing summary, state, trajectory.
+
+Outputs are written even when the run is interrupted (Ctrl-C) or fails part-way: they then hold
+the frames done so far, and the summary says `"completed": false`.
+"""
+from __future__ import annotations
+
+import sys
+import time
+
+from sim.io import TrajectoryRecorder, save_state, save_summary, summary_json
+from sim.scene import SceneError
+from sim.scene_file import load_scene
+
+
+def apply_cli_overrides(args) -> list[str]:
+    overrides = list(args.overrides)
+    if args.arch:
+        overrides.append(f'sim.arch="{args.arch}"')
+    if args.precision:
+        overrides.append(f'sim.precision="{args.precision}"')
+    return overrides
+
+
+def run_scene(args) -> int:
+    from tqdm import tqdm
+
+    from sim.model import build_model
+    from sim.simulation import Simulation
+
+    scene = load_scene(args.scene, apply_cli_overrides(args))
+    frames = scene.sim.frames if args.frames is None else args.frames
+    if frames < 0:
+        raise SceneError(f"{frames} is out of range: must be >= 0", "--frames")
+    t0 = time.perf_counter()
+    model = build_model(scene, with_cells=False)
+    if model.packing and model.packing.removed:
+        print(f"shatterbox: warning: only {model.n_elements} of {model.packing.requested} elements fit "
+              f"without overlap", file=sys.stderr)
+    sim = Simulation(model)
+    dt_bound = model.stable_dt_estimate()
+    if sim.dt > dt_bound:
+        print(f"shatterbox: warning: dt = {sim.dt:.3g} s exceeds the stability estimate {dt_bound:.3g} s",
+              file=sys.stderr)
+    build_s = time.perf_counter() - t0
+    recorder = TrajectoryRecorder() if args.trajectory else None
+    if recorder is not None:
+        recorder.add(sim.state.to_numpy())
+    completed, code = False, 0
+    bar = tqdm(total=frames, unit="frame", disable=args.quiet or None, file=sys.stderr,
+               desc=f"{scene.name} ({model.n_elements} elements, {sim.arch})")
+    try:
+        for _ in range(frames):
+            sim.step_frame()
+            if recorder is not None:
+                recorder.add(sim.state.to_numpy())
+            bar.update(1)
+        completed = True
+    except KeyboardInterrupt:
+        print(f"\nshatterbox: interrupted after {sim.frames_done} frames; writing what was done", file=sys.stderr)
+        code = 130
+    finally:
+        bar.close()
+    snap = sim.snapshot()
+    summary = sim.summary(snap)
+    summary.update(completed=completed, build_time_s=build_s, scene_file=str(args.scene))
+    if args.summary:
+        save_summary(args.summary, summary)
+    else:
+        print(summary_json(summary))
+    if args.state:
+        save_state(args.state, model, snap)
+    if recorder is not None:
+        recorder.save(args.trajectory, model, snap)
+    return code

@@ -1,0 +1,103 @@
+"""Force models as Taichi functions: sphere contact (paper eq. 4-6), floor contact, gap spring (eq. 7).
+
+Each returns the force and torque on the *first* body of the pair; the solver gathers them per
+element, so a pair's force is evaluated from both sides (same formula, opposite sign).
+"""
+import taichi as ti
+
+from .quat import angle_between, quat_conj, quat_mul, quat_rotate, quat_rotate_inv, twist_angle
+
+
+@ti.func
+def hash_cell(c, n_buckets):
+    """Spatial hash of an integer cell (Teschner et al. 2003) into a power-of-two table."""
+    h = (c[0] * 73856093) ^ (c[1] * 19349663) ^ (c[2] * 83492791)
+    return h & (n_buckets - 1)
+
+
+@ti.func
+def same_cell(a, b):
+    return a[0] == b[0] and a[1] == b[1] and a[2] == b[2]
+
+
+@ti.func
+def sphere_contact(xi, vi, wi, ri, xj, vj, wj, rj, k_n, eta_n, eta_t, mu):
+    """Force and torque on sphere i from sphere j when they overlap.
+
+    Normal: linear spring on the overlap and dashpot on the normal relative velocity (eq. 5).
+    Tangential: dashpot on the sliding velocity of the contact points (eq. 6), capped at mu x the
+    normal force so fast sliding cannot produce more than Coulomb friction.
+    """
+    force = ti.Vector([0.0, 0.0, 0.0])
+    torque = ti.Vector([0.0, 0.0, 0.0])
+    d = xj - xi
+    dist = d.norm()
+    overlap = ri + rj - dist
+    if overlap > 0.0 and dist > 1e-12:
+        n = d / dist
+        # both lever arms end at the same point, mid-overlap, so contact torques conserve angular momentum
+        arm_i = (ri - 0.5 * overlap) * n
+        arm_j = -(rj - 0.5 * overlap) * n
+        rel = (vj + wj.cross(arm_j)) - (vi + wi.cross(arm_i))  # velocity of j's contact point relative to i's
+        vn = rel.dot(n)
+        fn = -k_n * overlap + eta_n * vn  # along n: negative pushes i away from j
+        vt = rel - vn * n
+        ft = eta_t * vt
+        cap = mu * ti.abs(fn)
+        ft_norm = ft.norm()
+        if ft_norm > cap:
+            ft *= cap / ft_norm
+        force = fn * n + ft
+        torque = arm_i.cross(ft)
+    return force, torque
+
+
+@ti.func
+def floor_contact(x, v, w, r, floor_y, k_n, eta_n, eta_t, mu):
+    """Force and torque on a sphere pressed into the floor plane y = floor_y."""
+    force = ti.Vector([0.0, 0.0, 0.0])
+    torque = ti.Vector([0.0, 0.0, 0.0])
+    overlap = r - (x[1] - floor_y)
+    if overlap > 0.0:
+        n = ti.Vector([0.0, 1.0, 0.0])
+        arm = -r * n
+        vc = v + w.cross(arm)
+        vn = vc.dot(n)
+        fn = k_n * overlap - eta_n * vn
+        vt = vc - vn * n
+        ft = -eta_t * vt
+        cap = mu * ti.abs(fn)
+        ft_norm = ft.norm()
+        if ft_norm > cap:
+            ft *= cap / ft_norm
+        force = fn * n + ft
+        torque = arm.cross(ft)
+    return force, torque
+
+
+@ti.func
+def bond_state(xa, qa, va, wa, attach_a, xb, qb, vb, wb, attach_b, rest_length):
+    """Geometry of a gap spring between elements a and b.
+
+    The spring joins two attachment points fixed in the elements' body frames, both at the bond
+    midpoint at rest; their gap is the paper's displacement from the initial relative position
+    measured in the elements' own frames (eq. 7), so the spring restores length and direction, and
+    a rigid motion of the pair costs nothing. Returns: axial strain, bend angle (largest over the
+    two ends, in each end's body frame), signed twist angle about the rest axis of a, world lever
+    arms of both ends, the gap b - a between the attachment points and its rate.
+    """
+    ra = quat_rotate(qa, attach_a)
+    rb = quat_rotate(qb, attach_b)
+    gap = (xb + rb) - (xa + ra)
+    gap_vel = (vb + wb.cross(rb)) - (va + wa.cross(ra))
+    # forces act at the point halfway between the attachment points: the same torques for the
+    # spring (force parallel to the gap), and the damping force no longer creates angular momentum
+    ra += 0.5 * gap
+    rb -= 0.5 * gap
+    d = xb - xa
+    strain = (d.norm() - rest_length) / rest_length
+    bend = ti.max(angle_between(attach_a, quat_rotate_inv(qa, d)),
+                  angle_between(attach_b, quat_rotate_inv(qb, -d)))
+    q_rel = quat_mul(quat_conj(qa), qb)  # b's orientation seen in a's body frame
+    twist = twist_angle(q_rel, attach_a.normalized())
+    return strain, bend, twist, ra, rb, gap, gap_vel

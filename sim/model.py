@@ -1,0 +1,151 @@
+"""Model: the built, static description of a scene as numpy arrays (nothing here changes in time).
+
+`build_model(scene)` packs the wall, makes the Delaunay bonds and the Voronoi cells, and computes
+masses and bond rest geometry. The Taichi-side state is made from a Model by `sim.state.State`.
+Initial orientations are the identity, so body-frame rest vectors equal world vectors at build.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+
+from .bonds import bond_adjacency, delaunay_bonds
+from .packing import PackingResult, min_centre_distance, pack_box
+from .scene import Scene
+
+
+@dataclass
+class Model:
+    scene: Scene
+    elem_pos0: np.ndarray          # (N, 3) m, initial centres
+    elem_vel0: np.ndarray          # (N, 3) m/s
+    elem_omega0: np.ndarray        # (N, 3) rad/s
+    elem_radius: float             # m
+    elem_mass: np.ndarray          # (N,) kg
+    elem_inertia: np.ndarray       # (N,) kg m^2, solid sphere 2/5 m r^2 (isotropic: no gyroscopic term)
+    bond_pairs: np.ndarray         # (M, 2) int, first end < second end for Delaunay bonds
+    bond_rest_length: np.ndarray   # (M,) m
+    bond_attach: np.ndarray        # (M, 2, 3) m, body-frame vector from each end's centre to the bond midpoint
+    bond_strength: np.ndarray      # (M,) p_i, strength coefficient scaling all three thresholds
+    bond_level: np.ndarray         # (M,) hierarchy level h_i (0 until grouped)
+    adjacency: tuple               # (offset (N+1,), bond (2M,), side (2M,)) bonds per element
+    anchor_elem: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # (A,) anchored elements
+    box_lo: Optional[np.ndarray] = None   # wall box, m (None for explicit elements)
+    box_hi: Optional[np.ndarray] = None
+    cells: object = None           # sim.voronoi.VoronoiCells in body frames, wall scenes only
+    packing: Optional[PackingResult] = None
+    info: dict = field(default_factory=dict)
+
+    @property
+    def n_elements(self) -> int:
+        return len(self.elem_pos0)
+
+    @property
+    def n_bonds(self) -> int:
+        return len(self.bond_pairs)
+
+    def stable_dt_estimate(self) -> float:
+        """2 / omega_max from the stiffest element's summed springs (translation and rotation).
+
+        A Gershgorin-style bound: an element's highest frequency is below sqrt(2 K / m) with K the
+        sum of the stiffnesses acting on it (both ends move, hence the 2). Contacts with up to 12
+        touching neighbours and the floor are counted as if always present.
+        """
+        mat, r = self.scene.material, self.elem_radius
+        per_elem = np.bincount(self.bond_pairs.reshape(-1), minlength=self.n_elements) if self.n_bonds else np.zeros(self.n_elements)
+        k_trans = (per_elem + 1) * mat.bond_stiffness_n_m + 12 * mat.contact_stiffness_n_m  # +1: an anchor
+        if self.scene.floor.enabled:
+            k_trans = k_trans + self.scene.floor.stiffness_n_m
+        lever2 = (self.bond_rest_length.max() / 2.0) ** 2 if self.n_bonds else 0.0
+        k_rot = per_elem * (mat.bond_stiffness_n_m * lever2 + mat.bond_twist_stiffness_n_m_rad)
+        omega2 = np.maximum(2.0 * k_trans / self.elem_mass, 2.0 * k_rot / self.elem_inertia)
+        omega_max = math.sqrt(float(omega2.max())) if omega2.max() > 0 else 0.0
+        return 2.0 / omega_max if omega_max > 0 else math.inf
+
+
+def _wall_elements(scene: Scene):
+    w = scene.wall
+    size = np.asarray(w.size_m, dtype=np.float64)
+    base = np.asarray(w.base_center_m, dtype=np.float64)
+    box_lo = base - np.array([size[0] / 2, 0.0, size[2] / 2])
+    box_hi = box_lo + size
+    r = w.element_radius_m
+    # centres stay inside the wall; the bottom is raised by r so the wall rests on the floor
+    # without any initial floor penetration
+    centre_lo = box_lo + np.array([0.0, r, 0.0])
+    packing = pack_box(w.elements, r, centre_lo, box_hi, seed=scene.sim.seed, max_iterations=w.packing_iterations)
+    pos = packing.positions
+    n = len(pos)
+    mass = np.full(n, scene.material.density_kg_m3 * float(np.prod(size)) / n)
+    return pos, np.zeros_like(pos), np.zeros_like(pos), r, mass, box_lo, box_hi, packing
+
+
+def _explicit_elements(scene: Scene):
+    e = scene.elements
+    pos = np.asarray(e.positions_m, dtype=np.float64).reshape(-1, 3)
+    n = len(pos)
+    vel = np.asarray(e.velocities_m_s, dtype=np.float64).reshape(-1, 3) if e.velocities_m_s else np.zeros((n, 3))
+    omega = np.asarray(e.angular_velocities_rad_s, dtype=np.float64).reshape(-1, 3) if e.angular_velocities_rad_s else np.zeros((n, 3))
+    r = e.radius_m
+    mass = np.full(n, scene.material.density_kg_m3 * 4.0 / 3.0 * math.pi * r ** 3)
+    return pos, vel, omega, r, mass, None, None, None
+
+
+def build_model(scene: Scene, with_cells: bool = True, progress=None) -> Model:
+    """Build the static model of a scene. `with_cells=False` skips the Voronoi cells (run-only)."""
+    if scene.wall is not None:
+        pos, vel, omega, r, mass, box_lo, box_hi, packing = _wall_elements(scene)
+    else:
+        pos, vel, omega, r, mass, box_lo, box_hi, packing = _explicit_elements(scene)
+    if progress:
+        progress("packed")
+    if scene.bonds.pairs:
+        pairs = np.asarray(scene.bonds.pairs, dtype=np.int64).reshape(-1, 2)
+    elif scene.bonds.delaunay and scene.wall is not None:
+        pairs = delaunay_bonds(pos, r, scene.bonds.max_length_factor)
+    else:
+        pairs = np.zeros((0, 2), dtype=np.int64)
+    rest = pos[pairs[:, 1]] - pos[pairs[:, 0]]
+    rest_length = np.linalg.norm(rest, axis=1)
+    if len(pairs) and rest_length.min() <= 0:
+        raise ValueError("a bond joins two elements at the same position")
+    attach = np.stack([0.5 * rest, -0.5 * rest], axis=1)
+    cells = None
+    if with_cells and box_lo is not None:
+        from .voronoi import clipped_voronoi_cells
+        cells = clipped_voronoi_cells(pos, box_lo, box_hi)
+        if progress:
+            progress("cells")
+    anchors = np.zeros(0, dtype=np.int64)
+    if scene.wall is not None and scene.wall.anchor_height_m > 0:
+        anchors = np.flatnonzero(pos[:, 1] - box_lo[1] <= scene.wall.anchor_height_m)
+    info = {"min_centre_distance_m": min_centre_distance(pos), "elements_requested": packing.requested if packing else len(pos)}
+    if packing:
+        info.update(packing_iterations=packing.iterations, elements_removed=packing.removed)
+    return Model(
+        scene=scene, elem_pos0=pos, elem_vel0=vel, elem_omega0=omega, elem_radius=r, elem_mass=mass,
+        elem_inertia=0.4 * mass * r * r, bond_pairs=pairs, bond_rest_length=rest_length, bond_attach=attach,
+        bond_strength=np.asarray(scene.bonds.strength, dtype=np.float64) if scene.bonds.strength else np.ones(len(pairs)), bond_level=np.zeros(len(pairs), dtype=np.int32),
+        adjacency=bond_adjacency(pairs, len(pos)), anchor_elem=anchors, box_lo=box_lo, box_hi=box_hi, cells=cells,
+        packing=packing, info=info,
+    )
+
+
+def shot_arrays(scene: Scene) -> dict:
+    """Ball slots as arrays, capacity sim.max_balls; unused slots never launch."""
+    cap = scene.sim.max_balls
+    out = {
+        "radius": np.full(cap, 0.05), "mass": np.ones(cap), "pos": np.zeros((cap, 3)),
+        "vel": np.zeros((cap, 3)), "launch_time": np.full(cap, np.inf),
+    }
+    for i, s in enumerate(scene.shots):
+        out["radius"][i] = s.radius_m
+        out["mass"][i] = s.density_kg_m3 * 4.0 / 3.0 * math.pi * s.radius_m ** 3
+        out["pos"][i] = s.position_m
+        out["vel"][i] = s.velocity_m_s
+        out["launch_time"][i] = s.time_s
+    out["inertia"] = 0.4 * out["mass"] * out["radius"] ** 2
+    return out

@@ -1,0 +1,40 @@
+"""Choosing the Taichi backend. Entry points call `init_taichi`; nothing initialises at import."""
+from __future__ import annotations
+
+import taichi as ti
+
+ARCHES = {"cpu": "cpu", "gpu": "gpu", "cuda": "cuda", "vulkan": "vulkan", "metal": "metal"}
+PRECISIONS = {"f32": ti.f32, "f64": ti.f64}
+
+
+def current_arch() -> str | None:
+    """Name of the backend Taichi is running on, or None before initialisation."""
+    prog = ti.lang.impl.get_runtime().prog
+    if prog is None:
+        return None
+    return ti.lang.impl.current_cfg().arch.name
+
+
+def init_taichi(arch: str = "cpu", precision: str = "f32", *, force: bool = False) -> str:
+    """Initialise Taichi for `arch` and `precision` unless it already runs that way.
+
+    Re-initialising invalidates every existing field, so a process keeps one backend and one
+    precision; simulations sharing them can coexist. Returns the backend actually used
+    ('gpu' resolves to cuda/vulkan/metal, or falls back to cpu when there is no GPU).
+    """
+    if arch not in ARCHES:
+        raise ValueError(f"arch {arch!r} is not one of {', '.join(ARCHES)}")
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision {precision!r} is not one of {', '.join(PRECISIONS)}")
+    fp = PRECISIONS[precision]
+    running = current_arch()
+    same_fp = running is not None and ti.lang.impl.get_runtime().default_fp == fp
+    if not force and same_fp and (arch == "gpu" and running != "x64" or running == _taichi_name(arch)):
+        return running
+    ti.init(arch=getattr(ti, ARCHES[arch]), default_fp=fp, default_ip=ti.i32, random_seed=0,
+            offline_cache=True, log_level=ti.WARN)
+    return current_arch()
+
+
+def _taichi_name(arch: str) -> str:
+    return {"cpu": "x64", "cuda": "cuda", "vulkan": "vulkan", "metal": "metal"}.get(arch, arch)

@@ -1,0 +1,256 @@
+"""Static scene description: what is simulated, before anything is built.
+
+Every physical constant is a named dataclass field carrying its unit, its meaning and its allowed
+range in the field metadata; the scene-file loader validates against that metadata and
+`docs/scenes.md` documents it. SI units throughout. Axes: y is up, the floor is the plane
+y = floor.height_m, the wall's front face looks towards +z (where the camera and the balls come from).
+
+Values the paper gives (wall size, element count and radius) are the defaults; the paper gives no
+stiffness or threshold values, so those are chosen for a stable, interactive time step and are
+documented as such.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+
+
+def param(default, unit: str, doc: str, lo=None, hi=None, lo_open=False, choices=None, shape=None):
+    """A dataclass field with unit, documentation and allowed range for validation and docs.
+
+    `shape` describes list values: "vec3" ([x, y, z]), "vec3s" (list of them), "pairs" (list of
+    [i, j]) or "scalars" (list of numbers); tuples of 3 numbers default to "vec3".
+    """
+    if shape is None and isinstance(default, tuple) and len(default) == 3:
+        shape = "vec3"
+    meta = {"unit": unit, "doc": doc, "lo": lo, "hi": hi, "lo_open": lo_open, "choices": choices, "shape": shape}
+    if isinstance(default, (list, tuple)):
+        return field(default_factory=lambda d=tuple(default): d, metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+@dataclass
+class WallSpec:
+    """A box filled with randomly packed, bonded elements (the paper's wall, section 5)."""
+    size_m: tuple = param((1.0, 1.0, 0.08), "m", "wall width (x), height (y), depth (z); paper: 1.0 x 1.0 x 0.08", lo=0.0, lo_open=True)
+    base_center_m: tuple = param((0.0, 0.0, 0.0), "m", "centre of the wall's bottom face; the wall spans y from here upwards")
+    elements: int = param(2048, "", "number of elements to pack into the wall; paper: 2048", lo=1, hi=5_000_000)
+    element_radius_m: float = param(0.017, "m", "radius r of every element; paper: 0.017", lo=0.0, lo_open=True)
+    anchor_height_m: float = param(0.05, "m", "elements whose centre lies within this height of the wall's bottom are tied to their initial point by a breakable gap spring (the wall's foundation: a free-standing 1 m x 0.08 m wall of soft bonds topples by itself); 0: free-standing on the floor", lo=0.0)
+    anchor_strength: float = param(1.0, "", "strength coefficient of the anchor springs: they break when an element moves more than bond_break_strain x 2r x this from its initial point", lo=0.0, lo_open=True)
+    packing_iterations: int = param(2000, "", "maximum relaxation sweeps that push overlapping elements apart", lo=1)
+
+
+@dataclass
+class ElementsSpec:
+    """Explicit elements, for tiny analytic scenes (two bonded spheres, a falling sphere...)."""
+    positions_m: tuple = param((), "m", "centre of each element, a list of [x, y, z]", shape="vec3s")
+    velocities_m_s: tuple = param((), "m/s", "initial velocity of each element (default: at rest)", shape="vec3s")
+    angular_velocities_rad_s: tuple = param((), "rad/s", "initial angular velocity of each element (default: none)", shape="vec3s")
+    radius_m: float = param(0.017, "m", "radius of every element", lo=0.0, lo_open=True)
+
+
+@dataclass
+class BondSpec:
+    """Gap springs: Delaunay edges of the element centres, or an explicit list."""
+    pairs: tuple = param((), "", "explicit bonds as [i, j] element index pairs; empty: Delaunay edges (wall) or none (explicit elements)", shape="pairs")
+    strength: tuple = param((), "", "strength coefficient p_i of each explicit pair (default 1: the material's thresholds)", lo=0.0, lo_open=True, shape="scalars")
+    delaunay: bool = param(True, "", "make bonds from the 3-D Delaunay edges of the element centres when no pairs are given")
+    max_length_factor: float = param(2.0, "", "Delaunay edges longer than this x 2r are dropped: they join elements with room for a third one between them (mostly hull slivers along the wall faces)", lo=1.0)
+
+
+@dataclass
+class MaterialSpec:
+    """Elements' material: mass, contact law (paper eq. 4-6) and gap-spring law (eq. 7) with breaking."""
+    density_kg_m3: float = param(2400.0, "kg/m^3", "density; an element's mass is density x (wall volume / element count), so the wall weighs what a solid wall would (explicit elements: density x sphere volume)", lo=0.0, lo_open=True)
+    contact_stiffness_n_m: float = param(1.0e6, "N/m", "k^cn, normal contact spring between touching spheres (eq. 5); softened from real concrete for an interactive time step", lo=0.0)
+    contact_damping_normal_n_s_m: float = param(60.0, "N s/m", "eta^cn, normal contact dashpot (eq. 5)", lo=0.0)
+    contact_damping_tangential_n_s_m: float = param(20.0, "N s/m", "eta^ct, tangential contact dashpot (eq. 6)", lo=0.0)
+    friction_coefficient: float = param(0.6, "", "caps the tangential contact force at this x the normal force (Coulomb); not in the paper, which has a pure dashpot", lo=0.0)
+    bond_stiffness_n_m: float = param(1.0e6, "N/m", "k^p, gap spring between the two elements' bond attachment points (eq. 7); much softer than concrete for an interactive time step, stiff enough that the 1 m wall carries its own weight (at 2e5 N/m it buckles)", lo=0.0)
+    bond_twist_stiffness_n_m_rad: float = param(150.0, "N m/rad", "torsional stiffness resisting relative twist about the bond axis", lo=0.0)
+    bond_damping_n_s_m: float = param(10.0, "N s/m", "dashpot on the relative velocity of the attachment points (internal friction of the mortar)", lo=0.0)
+    bond_break_strain: float = param(0.01, "", "a bond breaks when |length - rest length| / rest length exceeds this x p_i", lo=0.0, lo_open=True)
+    bond_break_bend_rad: float = param(0.06, "rad", "a bond breaks when its bend angle (initial vs current bond direction in either element's body frame) exceeds this x p_i", lo=0.0, lo_open=True)
+    bond_break_twist_rad: float = param(0.08, "rad", "a bond breaks when its twist angle about the bond axis exceeds this x p_i", lo=0.0, lo_open=True)
+
+
+@dataclass
+class FloorSpec:
+    """The ground plane y = height_m (the paper's polygon floor; a plane will do)."""
+    enabled: bool = param(True, "", "whether the floor exists")
+    height_m: float = param(0.0, "m", "height of the floor plane")
+    stiffness_n_m: float = param(1.0e6, "N/m", "normal spring of a sphere pressed into the floor")
+    damping_normal_n_s_m: float = param(60.0, "N s/m", "normal dashpot of floor contacts", lo=0.0)
+    damping_tangential_n_s_m: float = param(30.0, "N s/m", "tangential dashpot of floor contacts", lo=0.0)
+    friction_coefficient: float = param(0.8, "", "caps the floor's tangential force at this x the normal force", lo=0.0)
+
+
+@dataclass
+class Shot:
+    """One ball: a single large rigid EDEM element launched at time_s (the paper's numbered shots)."""
+    time_s: float = param(0.0, "s", "launch time; before it the ball does not exist", lo=0.0)
+    position_m: tuple = param((0.0, 0.5, 1.0), "m", "centre of the ball at launch")
+    velocity_m_s: tuple = param((0.0, 0.0, -15.0), "m/s", "velocity of the ball at launch")
+    radius_m: float = param(0.08, "m", "ball radius", lo=0.0, lo_open=True)
+    density_kg_m3: float = param(7800.0, "kg/m^3", "ball density (steel: 7800)", lo=0.0, lo_open=True)
+
+
+@dataclass
+class SimSpec:
+    """Time stepping, backend and run length."""
+    dt_s: float = param(2.5e-5, "s", "requested time step; rounded down so a frame is a whole number of steps", lo=0.0, lo_open=True)
+    frame_rate_hz: float = param(60.0, "Hz", "frames per simulated second (trajectory and video frames)", lo=0.0, lo_open=True)
+    frames: int = param(90, "", "frames to simulate when the command line does not say", lo=0)
+    gravity_m_s2: tuple = param((0.0, -9.81, 0.0), "m/s^2", "gravitational acceleration")
+    integrator: str = param("verlet", "", "velocity Verlet (2nd order) or symplectic Euler (1st order)", choices=("verlet", "euler"))
+    arch: str = param("cpu", "", "Taichi backend", choices=("cpu", "gpu", "cuda", "vulkan", "metal"))
+    precision: str = param("f32", "", "floating-point precision of the Taichi fields", choices=("f32", "f64"))
+    max_balls: int = param(16, "", "ball slots allocated (at least the number of shots); interactive shots use the free ones", lo=1, hi=4096)
+    seed: int = param(1, "", "seed of every random choice (packing)", lo=0)
+
+
+@dataclass
+class Scene:
+    """The whole static description. Exactly one of `wall` or `elements` gives the elements."""
+    wall: Optional[WallSpec] = None
+    elements: Optional[ElementsSpec] = None
+    bonds: BondSpec = field(default_factory=BondSpec)
+    material: MaterialSpec = field(default_factory=MaterialSpec)
+    floor: FloorSpec = field(default_factory=FloorSpec)
+    shots: list = field(default_factory=list)
+    sim: SimSpec = field(default_factory=SimSpec)
+    name: str = "scene"
+
+    def __post_init__(self):
+        if self.wall is None and self.elements is None:
+            self.wall = WallSpec()
+
+    # --- derived quantities (never stored, so they cannot go stale) ---
+    @property
+    def steps_per_frame(self) -> int:
+        return max(1, math.ceil((1.0 / self.sim.frame_rate_hz) / self.sim.dt_s - 1e-9))
+
+    @property
+    def dt(self) -> float:
+        """The time step actually used: a frame is exactly steps_per_frame steps."""
+        return 1.0 / (self.sim.frame_rate_hz * self.steps_per_frame)
+
+
+SECTIONS = {
+    "wall": WallSpec, "elements": ElementsSpec, "bonds": BondSpec, "material": MaterialSpec,
+    "floor": FloorSpec, "sim": SimSpec,
+}
+
+
+class SceneError(ValueError):
+    """A bad scene: names the file, the key and what is allowed."""
+
+    def __init__(self, message: str, source: str = "<scene>", key: str = ""):
+        self.source, self.key = source, key
+        where = f"{source}: {key}: " if key else f"{source}: "
+        super().__init__(where + message)
+
+
+def check_value(spec_cls, name: str, value, source: str, key: str):
+    """Validate one value against its field's metadata; returns the value converted to the field's type."""
+    f = {f.name: f for f in dataclasses.fields(spec_cls)}[name]
+    meta = f.metadata
+    default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise SceneError(f"expected true or false, got {value!r}", source, key)
+        return value
+    if isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or float(value) != int(value):
+            raise SceneError(f"expected a whole number, got {value!r}", source, key)
+        value = int(value)
+    elif isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise SceneError(f"expected a number, got {value!r}", source, key)
+        value = float(value)
+        if not math.isfinite(value):
+            raise SceneError(f"expected a finite number, got {value!r}", source, key)
+    elif isinstance(default, str):
+        if not isinstance(value, str):
+            raise SceneError(f"expected a string, got {value!r}", source, key)
+    elif isinstance(default, tuple):
+        return _check_array(value, meta, source, key)
+    _check_range(value, meta, source, key)
+    return value
+
+
+def _check_range(value, meta, source, key):
+    lo, hi, choices = meta.get("lo"), meta.get("hi"), meta.get("choices")
+    unit = f" {meta['unit']}" if meta.get("unit") else ""
+    if choices is not None and value not in choices:
+        raise SceneError(f"{value!r} is not one of {', '.join(map(repr, choices))}", source, key)
+    if lo is not None and (value < lo or (meta.get("lo_open") and value == lo)):
+        op = ">" if meta.get("lo_open") else ">="
+        raise SceneError(f"{value!r} is out of range: must be {op} {lo}{unit}" + (f" and <= {hi}{unit}" if hi is not None else ""), source, key)
+    if hi is not None and value > hi:
+        raise SceneError(f"{value!r} is out of range: must be <= {hi}{unit}", source, key)
+
+
+def _check_array(value, meta, source, key):
+    """Vectors (3 numbers) and lists of vectors, index pairs or numbers (see `param`'s shape)."""
+    if not isinstance(value, (list, tuple)):
+        raise SceneError(f"expected a list, got {value!r}", source, key)
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise SceneError("expected a list of numbers (or of [x, y, z] lists of numbers)", source, key) from None
+    shape = meta["shape"]
+    if shape == "vec3" and arr.shape != (3,):
+        raise SceneError(f"expected 3 numbers [x, y, z], got {value!r}", source, key)
+    if shape == "scalars" and arr.ndim != 1:
+        raise SceneError("expected a list of numbers", source, key)
+    if shape in ("vec3s", "pairs") and arr.size:
+        width = 2 if shape == "pairs" else 3
+        if arr.ndim != 2 or arr.shape[1] != width:
+            raise SceneError(f"expected a list of [{'i, j' if width == 2 else 'x, y, z'}] lists", source, key)
+    if not np.all(np.isfinite(arr)):
+        raise SceneError("expected finite numbers", source, key)
+    if meta.get("lo") is not None:
+        lo = meta["lo"]
+        if np.any(arr < lo) or (meta.get("lo_open") and np.any(arr == lo)):
+            raise SceneError(f"every entry must be {'>' if meta.get('lo_open') else '>='} {lo} {meta['unit']}", source, key)
+    return tuple(map(tuple, arr.tolist())) if arr.ndim == 2 else tuple(arr.tolist())
+
+
+def validate_scene(scene: Scene, source: str = "<scene>") -> Scene:
+    """Cross-field checks that one field's range cannot express. Raises SceneError."""
+    if scene.wall is not None and scene.elements is not None:
+        raise SceneError("give either [wall] or [elements], not both", source, "elements")
+    specs = [("sim", scene.sim), ("material", scene.material), ("floor", scene.floor), ("bonds", scene.bonds)]
+    specs += [("wall", scene.wall)] if scene.wall is not None else [("elements", scene.elements)]
+    specs += [(f"shots[{i}]", s) for i, s in enumerate(scene.shots)]
+    for section, spec in specs:  # the Python API path gets the same checks as scene files
+        for f in dataclasses.fields(spec):
+            setattr(spec, f.name, check_value(type(spec), f.name, getattr(spec, f.name), source, f"{section}.{f.name}"))
+    if scene.elements is not None:
+        e = scene.elements
+        n = len(e.positions_m)
+        if n == 0:
+            raise SceneError("needs at least one element position", source, "elements.positions_m")
+        for key in ("velocities_m_s", "angular_velocities_rad_s"):
+            if len(getattr(e, key)) not in (0, n):
+                raise SceneError(f"has {len(getattr(e, key))} entries but there are {n} elements", source, f"elements.{key}")
+    if scene.bonds.pairs:
+        n = scene.wall.elements if scene.wall is not None else len(scene.elements.positions_m)
+        pairs = np.asarray(scene.bonds.pairs)
+        if len(scene.bonds.strength) not in (0, len(pairs)):
+            raise SceneError(f"has {len(scene.bonds.strength)} entries but there are {len(pairs)} pairs", source, "bonds.strength")
+        if np.any(pairs < 0) or np.any(pairs >= n) or np.any(pairs[:, 0] == pairs[:, 1]) or np.any(pairs != np.round(pairs)):
+            raise SceneError(f"every pair must name two different elements in 0..{n - 1}", source, "bonds.pairs")
+    if len(scene.shots) > scene.sim.max_balls:
+        raise SceneError(f"{len(scene.shots)} shots need at least that many ball slots", source, "sim.max_balls")
+    if scene.wall is not None:
+        w = scene.wall
+        if 2 * w.element_radius_m > min(w.size_m):
+            raise SceneError(f"element diameter {2 * w.element_radius_m} m does not fit in the wall {list(w.size_m)} m", source, "wall.element_radius_m")
+    return scene

@@ -1,0 +1,145 @@
+"""Simulation: a Model, its Taichi State and the Solver, with frame stepping, energies and summaries.
+
+This is the Python API most users want:
+
+    from sim import load_scene, Simulation
+    sim = Simulation.from_scene(load_scene("scenes/default.toml"), arch="cpu")
+    for _ in range(60):
+        sim.step_frame()
+    print(sim.summary())
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .fragments import fragment_ids, fragment_table
+from .model import Model, build_model
+from .runtime import init_taichi
+from .scene import Scene
+from .state import CRITERIA
+
+
+class Simulation:
+    def __init__(self, model: Model, arch: str | None = None, precision: str | None = None):
+        from .solver import Solver
+        from .state import State
+        scene = model.scene
+        self.arch_requested = arch or scene.sim.arch
+        self.precision = precision or scene.sim.precision
+        self.arch = init_taichi(self.arch_requested, self.precision)
+        self.model = model
+        self.state = State(model)
+        self.solver = Solver(self.state)
+        self.wall_time_s = 0.0
+        self.frames_done = 0
+
+    @classmethod
+    def from_scene(cls, scene: Scene, arch: str | None = None, precision: str | None = None,
+                   with_cells: bool = False, progress=None) -> "Simulation":
+        return cls(build_model(scene, with_cells=with_cells, progress=progress), arch, precision)
+
+    # --- stepping -------------------------------------------------------------
+    @property
+    def scene(self) -> Scene:
+        return self.model.scene
+
+    @property
+    def dt(self) -> float:
+        return self.scene.dt
+
+    @property
+    def time_s(self) -> float:
+        return float(self.state.time[None])
+
+    def step(self, count: int = 1):
+        t0 = time.perf_counter()
+        self.solver.step(count)
+        self._sync()
+        self.wall_time_s += time.perf_counter() - t0
+
+    def step_frame(self):
+        self.step(self.scene.steps_per_frame)
+        self.frames_done += 1
+
+    def reset(self):
+        """Back to the initial packed wall; the current bond strengths and levels are kept."""
+        strength, level = self.state.bond_strength.to_numpy(), self.state.bond_level.to_numpy()
+        self.state.reset()
+        if self.model.n_bonds:
+            self.state.set_strengths(strength[: self.model.n_bonds], level[: self.model.n_bonds])
+        self.solver.invalidate()
+        self.frames_done = 0
+
+    def fire(self, position, velocity, radius_m: float = 0.08, density_kg_m3: float = 7800.0) -> int:
+        """Launch a ball now from a free slot; returns the slot, or -1 when all slots are used."""
+        slot = self.state.shots_used
+        if slot >= self.state.n_balls:
+            return -1
+        mass = density_kg_m3 * 4.0 / 3.0 * np.pi * radius_m ** 3
+        self.state.ball_pos[slot] = list(map(float, position))
+        self.state.ball_vel[slot] = list(map(float, velocity))
+        self.state.ball_radius[slot] = radius_m
+        self.state.ball_inv_mass[slot] = 1.0 / mass
+        self.state.ball_inv_inertia[slot] = 1.0 / (0.4 * mass * radius_m ** 2)
+        self.state.ball_launch_time[slot] = self.time_s
+        self.state.shots_used += 1
+        return slot
+
+    def _sync(self):
+        import taichi as ti
+        ti.sync()
+
+    # --- looking at it ------------------------------------------------------
+    def snapshot(self) -> dict:
+        snap = self.state.to_numpy()
+        snap["fragment_id"] = fragment_ids(self.model.n_elements, self.model.bond_pairs, snap["bond_intact"])
+        return snap
+
+    def energies(self, snap: dict | None = None) -> dict:
+        """Kinetic, gravitational, bond and contact energies in J, computed in float64 on the host."""
+        from .energy import energies
+        return energies(self.model, snap or self.state.to_numpy())
+
+    def summary(self, snap: dict | None = None) -> dict:
+        md, snap = self.model, snap or self.snapshot()
+        counts, masses = fragment_table(snap["fragment_id"], md.elem_mass)
+        broken = ~snap["bond_intact"]
+        by = snap["bond_broken_by"]
+        speeds = np.linalg.norm(snap["elem_vel"], axis=1)
+        active = snap["ball_active"]
+        if active.any():
+            speeds = np.concatenate([speeds, np.linalg.norm(snap["ball_vel"][active], axis=1)])
+        steps = self.state.steps
+        e = self.energies(snap)
+        return {
+            "scene": self.scene.name,
+            "elements": md.n_elements,
+            "elements_requested": md.info.get("elements_requested", md.n_elements),
+            "min_centre_distance_m": md.info["min_centre_distance_m"],
+            "bonds": md.n_bonds,
+            "bonds_broken": int(broken.sum()),
+            "broken_by": {name: int((by == code).sum()) for code, name in enumerate(CRITERIA, start=1)},
+            "anchors": int(len(md.anchor_elem)),
+            "anchors_broken": int(len(md.anchor_elem) - snap["elem_anchored"].sum()),
+            "fragments": counts.tolist(),
+            "fragment_masses_kg": masses.tolist(),
+            "fragment_count": int(len(counts)),
+            "balls_launched": int(active.sum()),
+            "frames": self.frames_done,
+            "steps": int(steps),
+            "dt": self.dt,
+            "steps_per_frame": self.scene.steps_per_frame,
+            "stable_dt_estimate_s": md.stable_dt_estimate(),
+            "sim_time_s": self.time_s,
+            "wall_time_s": self.wall_time_s,
+            "element_steps_per_s": md.n_elements * steps / self.wall_time_s if self.wall_time_s > 0 else 0.0,
+            "kinetic_energy_j": e["kinetic_j"],
+            "energy_j": e,
+            "max_speed_m_s": float(speeds.max()) if len(speeds) else 0.0,
+            "arch": self.arch,
+            "precision": self.precision,
+            "integrator": self.scene.sim.integrator,
+            "seed": self.scene.sim.seed,
+        }

@@ -1,0 +1,262 @@
+"""The EDEM stepping kernel: one Taichi kernel launch per time step.
+
+Per step (velocity Verlet, kick-drift-kick; or symplectic Euler):
+  half kick with last step's forces -> drift positions and orientations -> launch due balls ->
+  rebuild the hashed grid -> bond forces and breaking -> gather forces on elements -> forces on
+  balls -> second half kick.
+Every loop writes only its own element's / bond's / ball's outputs (forces are *gathered*, never
+scattered with atomics), which keeps results bit-for-bit deterministic on a given arch and makes
+the loops cheap; each top-level loop of the kernel runs in parallel, one after another.
+Material constants are compile-time constants of the kernel; values users change while running
+(gravity, bond strengths) live in fields.
+"""
+
+import taichi as ti
+
+from .forces import bond_state, floor_contact, hash_cell, same_cell, sphere_contact
+from .quat import quat_from_rotvec, quat_mul
+from .state import State
+
+
+@ti.data_oriented
+class Solver:
+    def __init__(self, state: State):
+        self.state = state
+        scene = state.model.scene
+        mat, floor = scene.material, scene.floor
+        self.dt = scene.dt
+        self.verlet = scene.sim.integrator == "verlet"
+        self.n, self.m, self.b = state.n_elements, state.n_bonds, state.n_balls
+        self.nb = state.n_buckets
+        self.r = state.model.elem_radius
+        self.cell_size = 2.0 * self.r  # the element-element contact range
+        self.k_c, self.eta_cn, self.eta_ct, self.mu = (mat.contact_stiffness_n_m, mat.contact_damping_normal_n_s_m,
+                                                       mat.contact_damping_tangential_n_s_m, mat.friction_coefficient)
+        self.k_b, self.k_t, self.eta_b = mat.bond_stiffness_n_m, mat.bond_twist_stiffness_n_m_rad, mat.bond_damping_n_s_m
+        self.eps_break, self.bend_break, self.twist_break = (mat.bond_break_strain, mat.bond_break_bend_rad,
+                                                             mat.bond_break_twist_rad)
+        wall = scene.wall
+        self.anchor_break = mat.bond_break_strain * self.cell_size * (wall.anchor_strength if wall else 1.0)
+        self.floor_on = floor.enabled
+        self.floor_y, self.k_f, self.eta_fn, self.eta_ft, self.mu_f = (floor.height_m, floor.stiffness_n_m,
+                                                                        floor.damping_normal_n_s_m,
+                                                                        floor.damping_tangential_n_s_m,
+                                                                        floor.friction_coefficient)
+        s = state
+        # flat references: kernels read fields as attributes of this object
+        self.x, self.v, self.q, self.w = s.elem_pos, s.elem_vel, s.elem_quat, s.elem_omega
+        self.f, self.tq, self.inv_m, self.inv_i = s.elem_force, s.elem_torque, s.elem_inv_mass, s.elem_inv_inertia
+        self.bx, self.bv, self.bq, self.bw = s.ball_pos, s.ball_vel, s.ball_quat, s.ball_omega
+        self.bf, self.btq, self.br = s.ball_force, s.ball_torque, s.ball_radius
+        self.b_inv_m, self.b_inv_i, self.b_launch, self.b_active = (s.ball_inv_mass, s.ball_inv_inertia,
+                                                                    s.ball_launch_time, s.ball_active)
+        self.forces_valid = False
+
+    # ------------------------------------------------------------------ public
+    def step(self, count: int = 1):
+        if self.verlet and not self.forces_valid:
+            self._step_kernel(0)  # forces only, so the first half kick has them
+        for _ in range(count):
+            self._step_kernel(1)
+        self.forces_valid = True
+        self.state.steps += count
+
+    def invalidate(self):
+        """Call after writing positions/velocities from outside, so Verlet recomputes forces."""
+        self.forces_valid = False
+
+    # ------------------------------------------------------------------ kernels
+    @ti.kernel
+    def _step_kernel(self, advance: ti.i32):
+        # advance = 0 only evaluates forces; one kernel serves both so it is compiled once
+        h = self.dt * advance
+        if ti.static(self.verlet):
+            self._kick(0.5 * h)
+            self._drift(h)
+        # time from an integer step count: summing dt in f32 drifts by ~1e-5 s per second
+        self.state.step_index[None] += advance
+        self.state.time[None] = ti.cast(self.state.step_index[None], float) * self.dt
+        self._launch_balls()
+        self._forces()
+        if ti.static(self.verlet):
+            self._kick(0.5 * h)
+        else:
+            self._kick(h)
+            self._drift(h)
+
+    # ------------------------------------------------------------------ integration
+    @ti.func
+    def _kick(self, h):
+        for i in range(self.n):
+            self.v[i] += h * self.f[i] * self.inv_m[i]
+            self.w[i] += h * self.tq[i] * self.inv_i[i]  # spheres: isotropic inertia, no gyroscopic term
+        for k in range(self.b):
+            if self.b_active[k]:
+                self.bv[k] += h * self.bf[k] * self.b_inv_m[k]
+                self.bw[k] += h * self.btq[k] * self.b_inv_i[k]
+
+    @ti.func
+    def _drift(self, h):
+        for i in range(self.n):
+            self.x[i] += h * self.v[i]
+            self.q[i] = quat_mul(quat_from_rotvec(h * self.w[i]), self.q[i]).normalized()
+        for k in range(self.b):
+            if self.b_active[k]:
+                self.bx[k] += h * self.bv[k]
+                self.bq[k] = quat_mul(quat_from_rotvec(h * self.bw[k]), self.bq[k]).normalized()
+
+    @ti.func
+    def _launch_balls(self):
+        for k in range(self.b):
+            if self.b_active[k] == 0 and self.state.time[None] >= self.b_launch[k]:
+                self.b_active[k] = 1
+                self.bf[k] = ti.Vector([0.0, 0.0, 0.0])
+                self.btq[k] = ti.Vector([0.0, 0.0, 0.0])
+
+    # ------------------------------------------------------------------ forces
+    @ti.func
+    def _forces(self):
+        self._build_grid()
+        self._bond_forces()
+        self._element_forces()
+        self._ball_forces()
+
+    @ti.func
+    def _build_grid(self):
+        s = self.state
+        for k in range(self.nb):
+            s.bucket_count[k] = 0
+        for i in range(self.n):
+            c = ti.cast(ti.floor(self.x[i] / self.cell_size), ti.i32)
+            s.elem_cell[i] = c
+            h = hash_cell(c, self.nb)
+            s.elem_bucket[i] = h
+            ti.atomic_add(s.bucket_count[h], 1)
+        ti.loop_config(serialize=True)
+        for k in range(self.nb):
+            s.bucket_start[k] = 0 if k == 0 else s.bucket_start[k - 1] + s.bucket_count[k - 1]
+        for k in range(self.nb):
+            s.bucket_cursor[k] = s.bucket_start[k]
+        for i in range(self.n):
+            slot = ti.atomic_add(s.bucket_cursor[s.elem_bucket[i]], 1)
+            s.sorted_elem[slot] = i
+        for k in range(self.nb):  # scatter order is racy: sort each (short) bucket for determinism
+            start = s.bucket_start[k]
+            for a in range(start + 1, start + s.bucket_count[k]):
+                key = s.sorted_elem[a]
+                c = a - 1
+                while c >= start and s.sorted_elem[c] > key:
+                    s.sorted_elem[c + 1] = s.sorted_elem[c]
+                    c -= 1
+                s.sorted_elem[c + 1] = key
+
+    @ti.func
+    def _bond_forces(self):
+        s = self.state
+        for m in range(self.m):
+            if s.bond_intact[m]:
+                a, b = s.bond_pairs[m][0], s.bond_pairs[m][1]
+                strain, bend, twist, ra, rb, gap, gap_vel = bond_state(
+                    self.x[a], self.q[a], self.v[a], self.w[a], s.bond_attach_a[m],
+                    self.x[b], self.q[b], self.v[b], self.w[b], s.bond_attach_b[m], s.bond_rest_length[m])
+                p = s.bond_strength[m]
+                code = 0
+                if ti.abs(strain) > self.eps_break * p:
+                    code = 1
+                elif bend > self.bend_break * p:
+                    code = 2
+                elif ti.abs(twist) > self.twist_break * p:
+                    code = 3
+                if code != 0:
+                    s.bond_intact[m] = 0
+                    s.bond_broken_by[m] = code
+                    s.bond_broken_time[m] = s.time[None]
+                else:
+                    fa = self.k_b * gap + self.eta_b * gap_vel
+                    axis = (self.x[b] - self.x[a]).normalized()
+                    t_twist = self.k_t * twist * axis
+                    s.bond_force_a[m] = fa
+                    s.bond_torque_a[m] = ra.cross(fa) + t_twist
+                    s.bond_torque_b[m] = rb.cross(-fa) - t_twist
+
+    @ti.func
+    def _element_forces(self):
+        s = self.state
+        for i in range(self.n):
+            xi, vi, wi = self.x[i], self.v[i], self.w[i]
+            force = s.gravity[None] / self.inv_m[i]
+            torque = ti.Vector([0.0, 0.0, 0.0])
+            for e in range(s.adj_offset[i], s.adj_offset[i + 1]):
+                m = s.adj_bond[e]
+                if s.bond_intact[m]:
+                    if s.adj_side[e] == 0:
+                        force += s.bond_force_a[m]
+                        torque += s.bond_torque_a[m]
+                    else:
+                        force -= s.bond_force_a[m]
+                        torque += s.bond_torque_b[m]
+            if s.elem_anchored[i]:  # a breakable zero-length gap spring to the element's initial point
+                offset = xi - s.elem_anchor_point[i]
+                if offset.norm() > self.anchor_break:
+                    s.elem_anchored[i] = 0
+                else:
+                    force += -self.k_b * offset - self.eta_b * vi
+            ci = s.elem_cell[i]
+            for nbr in range(27):  # a run-time loop: unrolling it 27x made compilation take ~40 s
+                cc = ci + ti.Vector([nbr % 3 - 1, (nbr // 3) % 3 - 1, nbr // 9 - 1])
+                h = hash_cell(cc, self.nb)
+                for slot in range(s.bucket_start[h], s.bucket_start[h] + s.bucket_count[h]):
+                    j = s.sorted_elem[slot]
+                    if j != i and same_cell(s.elem_cell[j], cc):
+                        fc, tc = sphere_contact(xi, vi, wi, self.r, self.x[j], self.v[j], self.w[j], self.r,
+                                                self.k_c, self.eta_cn, self.eta_ct, self.mu)
+                        force += fc
+                        torque += tc
+            for k in range(self.b):
+                if s.ball_active[k]:
+                    fc, tc = sphere_contact(xi, vi, wi, self.r, self.bx[k], self.bv[k], self.bw[k], self.br[k],
+                                            self.k_c, self.eta_cn, self.eta_ct, self.mu)
+                    force += fc
+                    torque += tc
+            if ti.static(self.floor_on):
+                fc, tc = floor_contact(xi, vi, wi, self.r, self.floor_y, self.k_f, self.eta_fn, self.eta_ft, self.mu_f)
+                force += fc
+                torque += tc
+            self.f[i] = force
+            self.tq[i] = torque
+
+    @ti.func
+    def _ball_forces(self):
+        s = self.state
+        for k in range(self.b):
+            if s.ball_active[k]:
+                xk, vk, wk, rk = self.bx[k], self.bv[k], self.bw[k], self.br[k]
+                force = s.gravity[None] / self.b_inv_m[k]
+                torque = ti.Vector([0.0, 0.0, 0.0])
+                reach = rk + self.r
+                lo = ti.cast(ti.floor((xk - reach) / self.cell_size), ti.i32)
+                hi = ti.cast(ti.floor((xk + reach) / self.cell_size), ti.i32)
+                for cx in range(lo[0], hi[0] + 1):
+                    for cy in range(lo[1], hi[1] + 1):
+                        for cz in range(lo[2], hi[2] + 1):
+                            cc = ti.Vector([cx, cy, cz])
+                            h = hash_cell(cc, self.nb)
+                            for slot in range(s.bucket_start[h], s.bucket_start[h] + s.bucket_count[h]):
+                                j = s.sorted_elem[slot]
+                                if same_cell(s.elem_cell[j], cc):
+                                    fc, tc = sphere_contact(xk, vk, wk, rk, self.x[j], self.v[j], self.w[j], self.r,
+                                                            self.k_c, self.eta_cn, self.eta_ct, self.mu)
+                                    force += fc
+                                    torque += tc
+                for o in range(self.b):
+                    if o != k and s.ball_active[o]:
+                        fc, tc = sphere_contact(xk, vk, wk, rk, self.bx[o], self.bv[o], self.bw[o], self.br[o],
+                                                self.k_c, self.eta_cn, self.eta_ct, self.mu)
+                        force += fc
+                        torque += tc
+                if ti.static(self.floor_on):
+                    fc, tc = floor_contact(xk, vk, wk, rk, self.floor_y, self.k_f, self.eta_fn, self.eta_ft, self.mu_f)
+                    force += fc
+                    torque += tc
+                self.bf[k] = force
+                self.btq[k] = torque

@@ -1,0 +1,52 @@
+"""Shared fixtures: the Taichi backend each physics test runs on, and scene helpers.
+
+Physics tests take the module-scoped `arch` fixture, so pytest groups them per backend and Taichi
+is initialised once per backend and module. Vulkan runs on Debian's software Vulkan (lavapipe)
+where there is no GPU; set SHATTERBOX_REQUIRE_VULKAN=1 (CI does) to fail rather than skip when
+it is missing.
+"""
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+SCENES = Path(__file__).resolve().parent / "scenes"
+
+
+def vulkan_available() -> bool:
+    import subprocess
+    code = "import taichi as ti; ti.init(arch=ti.vulkan, log_level=ti.ERROR); import sys; " \
+           "sys.exit(0 if ti.lang.impl.current_cfg().arch == ti.vulkan else 3)"
+    try:
+        return subprocess.run([sys.executable, "-c", code], capture_output=True, timeout=120).returncode == 0
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+
+
+_VULKAN = None
+
+
+@pytest.fixture(scope="module", params=["cpu", "vulkan"])
+def arch(request):
+    """Backend for physics tests: cpu (the scene's precision) and vulkan (f32)."""
+    global _VULKAN
+    if request.param == "vulkan":
+        if _VULKAN is None:
+            _VULKAN = vulkan_available()
+        if not _VULKAN:
+            if os.environ.get("SHATTERBOX_REQUIRE_VULKAN") == "1":
+                pytest.fail("Taichi's Vulkan backend is not available (install mesa-vulkan-drivers libvulkan1)")
+            pytest.skip("Taichi's Vulkan backend is not available here")
+    return request.param
+
+
+def precision_for(arch: str) -> str:
+    """f64 on cpu for tight analytic checks; Vulkan (software) runs f32."""
+    return "f64" if arch == "cpu" else "f32"
+
+
+def tol(arch: str, tight: float, loose: float) -> float:
+    return tight if precision_for(arch) == "f64" else loose
