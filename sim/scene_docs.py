@@ -1,0 +1,111 @@
+"""Generates the key reference of docs/scenes.md from the scene dataclasses' metadata.
+
+    python -m sim.scene_docs > docs/scenes.md      (tests check the file is up to date)
+"""
+from __future__ import annotations
+
+import dataclasses
+
+from .scene import SECTIONS, Shot
+
+INTRO = """# Scene files
+
+A scene is a TOML file; `shatterbox run SCENE.toml` simulates it. Every key is optional and has the
+default shown; unknown sections or keys and out-of-range values are rejected with a message naming
+the file and the key (exit code 2). SI units throughout. Any key can be overridden on the command line
+with `--set section.key=value` (TOML syntax for the value: `--set sim.frames=30`,
+`--set shots[0].velocity_m_s=[0,0,-20]`, `--set sim.arch=vulkan`).
+
+The same scene can be built in Python:
+
+```python
+from sim import Scene, WallSpec, Shot, Simulation
+scene = Scene(wall=WallSpec(elements=1024), shots=[Shot(time_s=0.1, position_m=(0, 0.5, 0.3))])
+sim = Simulation.from_scene(scene, arch="cpu")
+for _ in range(30):
+    sim.step_frame()
+print(sim.summary()["fragments"][:5])
+```
+
+## Coordinates and the wall's support
+
+y is up; the floor is the plane `y = floor.height_m`; the wall's front face looks towards +z, where
+the camera and the balls come from. The wall box spans `base_center_m ± size/2` in x and z and
+`size_m[1]` upwards in y. Element *centres* are packed inside the box (as in the paper, a sphere may
+stick out of a face by up to r; its Voronoi cell is clipped to the box), with the bottom raised by r
+so nothing starts pressed into the floor.
+
+The wall stands on the floor and is tied to it: every element whose centre lies within
+`wall.anchor_height_m` of the bottom is held at its initial point by a breakable zero-length gap
+spring (stiffness `material.bond_stiffness_n_m`), the wall's foundation. An anchor breaks when its
+element moves more than `bond_break_strain x 2r x anchor_strength` away. Set `anchor_height_m = 0`
+for a free-standing wall (a 1 m tall, 8 cm deep wall of these soft bonds then slowly topples).
+
+## Bonds
+
+Without `bonds.pairs`, every edge of the 3-D Delaunay tetrahedralisation of the element centres
+becomes a gap spring, except edges longer than `bonds.max_length_factor x 2r`: those span a gap
+wide enough for another element and are almost all hull slivers lying along the wall's faces. A
+bond's spring joins two attachment points fixed in the two elements' body frames, both at the bond
+midpoint at rest, so it restores length and direction; a torsional spring restores twist. A bond
+breaks for good when its strain `|l - l0| / l0`, its bend angle (between the rest and the current
+bond direction in either element's body frame) or its twist angle (about the bond axis) exceeds the
+material threshold times the bond's strength coefficient `p_i` (checked in that order; the
+summary's `broken_by` counts which).
+
+## Explicit elements
+
+Instead of `[wall]`, `[elements]` lists element positions (and optionally velocities and angular
+velocities); `[bonds] pairs = [[0, 1], ...]` then lists the gap springs. This is how the analytic
+test scenes in `tests/scenes/` (two bonded elements, two colliding spheres, a falling sphere) are
+written.
+
+## Time step
+
+`sim.dt_s` is rounded down so that one frame (`1 / sim.frame_rate_hz`) is a whole number of steps;
+the summary reports the `dt` used and `stable_dt_estimate_s`, the engine's bound `2 / omega_max`
+from the stiffest element's summed springs (a warning is printed when dt exceeds it).
+
+## Keys
+"""
+
+
+def _default(f):
+    value = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return f'"{value}"'
+    if isinstance(value, tuple):
+        return "[" + ", ".join(map(str, value)) + "]" if value else "[]"
+    return repr(value)
+
+
+def _range(meta):
+    parts = []
+    if meta.get("choices"):
+        parts.append(" / ".join(f"`{c}`" for c in meta["choices"]))
+    if meta.get("lo") is not None:
+        parts.append(f"{'>' if meta.get('lo_open') else '>='} {meta['lo']}")
+    if meta.get("hi") is not None:
+        parts.append(f"<= {meta['hi']}")
+    return ", ".join(parts)
+
+
+def render_markdown() -> str:
+    lines = [INTRO]
+    tables = list(SECTIONS.items()) + [("[shots]", Shot)]
+    for name, cls in tables:
+        title = f"[[shots]] (a list: one table per ball, fired in order)" if name == "[shots]" else f"[{name}]"
+        lines.append(f"### {title}\n\n{cls.__doc__.strip()}\n")
+        lines.append("| key | default | unit | allowed | meaning |\n|---|---|---|---|---|")
+        for f in dataclasses.fields(cls):
+            m = f.metadata
+            lines.append(f"| `{f.name}` | `{_default(f)}` | {m.get('unit') or ''} | {_range(m)} | {m.get('doc', '')} |")
+        lines.append("")
+    lines.append("Top level: `name` (string, default: the file name) names the scene in summaries.\n")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    print(render_markdown(), end="")

@@ -1,0 +1,44 @@
+"""The wall stands under gravity on its foundation, and breaks into fragments when shot (cpu)."""
+import numpy as np
+import pytest
+
+from sim import Scene, Shot, Simulation, SimSpec, WallSpec
+
+# a full-height strip of the paper's wall (same height, depth, radius and packing density), so it
+# carries the same self-weight per bond in a third of the time
+STRIP = dict(size_m=(0.3, 1.0, 0.08), elements=614)
+
+
+@pytest.fixture(scope="module")
+def standing():
+    sim = Simulation.from_scene(Scene(wall=WallSpec(**STRIP), sim=SimSpec(frame_rate_hz=20.0)), arch="cpu")
+    for _ in range(8):  # 0.4 s
+        sim.step_frame()
+    return sim
+
+
+def test_wall_stands_without_shots(standing):
+    s = standing.summary()
+    assert s["bonds_broken"] == 0 and s["anchors_broken"] == 0
+    assert s["fragments"] == [standing.model.n_elements]
+    snap = standing.state.to_numpy()
+    sag = np.abs(snap["elem_pos"] - standing.model.elem_pos0).max()
+    assert sag < 2e-3  # m: settles by about a millimetre under its own weight
+    assert s["max_speed_m_s"] < 0.05
+
+
+def test_wall_breaks_into_fragments_when_shot():
+    shots = [Shot(time_s=0.0, position_m=(0.0, 0.6, 0.2), velocity_m_s=(0.0, 0.0, -15.0), radius_m=0.08)]
+    sim = Simulation.from_scene(Scene(wall=WallSpec(**STRIP), shots=shots, sim=SimSpec(frame_rate_hz=20.0)),
+                                arch="cpu")
+    for _ in range(4):  # 0.2 s
+        sim.step_frame()
+    s = sim.summary()
+    assert s["balls_launched"] == 1
+    assert s["bonds_broken"] > 0.05 * s["bonds"]
+    assert s["fragment_count"] > 10
+    assert sum(s["broken_by"].values()) == s["bonds_broken"]
+    assert s["broken_by"]["stretch"] > 0
+    assert sum(s["fragments"]) == s["elements"]
+    # the ball went through or stuck in the wall: it lost speed
+    assert np.linalg.norm(sim.state.to_numpy()["ball_vel"][0]) < 15.0
