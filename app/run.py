@@ -59,6 +59,9 @@ def run_scene(args) -> int:
     except KeyboardInterrupt:
         print(f"\nshatterbox: interrupted after {sim.frames_done} frames; writing what was done", file=sys.stderr)
         code = 130
+    except Exception as exc:  # keep what was simulated: the outputs below are still written
+        print(f"\nshatterbox: error after {sim.frames_done} frames: {exc}; writing what was done", file=sys.stderr)
+        code = 1
     finally:
         bar.close()
     snap = sim.snapshot()

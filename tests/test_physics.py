@@ -195,3 +195,40 @@ def test_same_seed_same_result(arch):
         runs.append(sim.state.to_numpy())
     for key in ("elem_pos", "elem_vel", "elem_quat", "bond_intact", "ball_pos"):
         np.testing.assert_array_equal(runs[0][key], runs[1][key], err_msg=key)
+
+
+def test_floor_restitution_of_a_dropped_element(arch):
+    """An element hitting the floor rebounds with the spring-dashpot restitution of the floor contact."""
+    scene = load_scene(SCENES / "falling_sphere.toml")
+    scene.floor.enabled = True
+    scene.elements.positions_m = ((0.0, 0.0175, 0.0),)
+    scene.elements.velocities_m_s = ((0.0, -1.0, 0.0),)
+    scene.sim.gravity_m_s2 = (0.0, 0.0, 0.0)
+    scene.sim.dt_s, scene.sim.frame_rate_hz = 1e-6, 1e4
+    sim = make_sim(scene, arch)
+    for _ in range(30):  # 3 ms; the contact lasts ~0.4 ms
+        sim.step_frame()
+    v = sim.state.to_numpy()["elem_vel"][0]
+    m, k, eta = elem_mass(scene), scene.floor.stiffness_n_m, scene.floor.damping_normal_n_s_m
+    zeta = eta / (2 * math.sqrt(m * k))
+    expected = math.exp(-zeta * math.pi / math.sqrt(1 - zeta * zeta))
+    assert 0.2 < expected < 0.9
+    assert v[1] == pytest.approx(expected, rel=tol(arch, 2e-3, 5e-3))
+
+
+def test_ball_rests_on_the_floor_at_static_equilibrium(arch):
+    """A ball (a single large element) settles where the floor spring carries its weight."""
+    from sim import Scene, Shot, SimSpec, ElementsSpec
+    shot = Shot(time_s=0.0, position_m=(0.0, 0.1, 0.0), velocity_m_s=(0.0, 0.0, 0.0), radius_m=0.1)
+    scene = Scene(elements=ElementsSpec(positions_m=((5.0, 0.5, 0.0),)), shots=[shot],
+                  sim=SimSpec(dt_s=1e-4, frame_rate_hz=10.0, max_balls=1))
+    scene.floor.damping_normal_n_s_m = 2000.0  # settle quickly
+    sim = make_sim(scene, arch)
+    for _ in range(10):  # 1 s
+        sim.step_frame()
+    mass = 7800.0 * 4.0 / 3.0 * math.pi * 0.1 ** 3
+    expected = 0.1 - mass * 9.81 / scene.floor.stiffness_n_m
+    snap = sim.state.to_numpy()
+    assert snap["ball_active"][0]
+    assert snap["ball_pos"][0, 1] == pytest.approx(expected, abs=tol(arch, 1e-6, 1e-5))
+    assert abs(snap["ball_vel"][0, 1]) < 1e-3
