@@ -8,6 +8,7 @@ Exit codes: 0 success, 2 bad input (scene file, flags), 1 a failure during the r
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from sim.scene import SceneError
@@ -53,6 +54,11 @@ def _cmd_run(args) -> int:
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    # Taichi prints banners to stdout (on import and on every ti.init); send everything to stderr
+    # and keep the real stdout for the command's own output, so `shatterbox run S > out.json` is JSON
+    sys.stdout.flush()
+    args.stdout = os.fdopen(os.dup(1), "w")
+    os.dup2(2, 1)
     try:
         return args.handler(args)
     except SceneError as exc:
@@ -61,6 +67,10 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("shatterbox: interrupted", file=sys.stderr)
         return 130
+    finally:
+        sys.stdout.flush()
+        args.stdout.flush()
+        os.dup2(args.stdout.fileno(), 1)
 
 
 if __name__ == "__main__":

@@ -70,7 +70,7 @@ def run_scene(args) -> int:
     if args.summary:
         save_summary(args.summary, summary)
     else:
-        print(summary_json(summary))
+        print(summary_json(summary), file=getattr(args, "stdout", sys.stdout))
     if args.state:
         save_state(args.state, model, snap)
     if recorder is not None:

@@ -11,6 +11,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import Delaunay, QhullError
 
+CRITERIA = ("stretch", "bend", "twist")  # what broke a bond: bond_broken_by codes 1, 2, 3 (0: intact)
+
 
 def delaunay_edges(centres: np.ndarray) -> np.ndarray:
     """Unique undirected edges (i < j) of the Delaunay tetrahedralisation, sorted, shape (E, 2)."""

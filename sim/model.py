@@ -52,11 +52,13 @@ class Model:
 
         A Gershgorin-style bound: an element's highest frequency is below sqrt(2 K / m) with K the
         sum of the stiffnesses acting on it (both ends move, hence the 2). Contacts with up to 12
-        touching neighbours and the floor are counted as if always present.
+        touching neighbours (fewer in tiny scenes), a ball and the floor are counted as if always
+        present.
         """
         mat, r = self.scene.material, self.elem_radius
         per_elem = np.bincount(self.bond_pairs.reshape(-1), minlength=self.n_elements) if self.n_bonds else np.zeros(self.n_elements)
-        k_trans = (per_elem + 1) * mat.bond_stiffness_n_m + 12 * mat.contact_stiffness_n_m  # +1: an anchor
+        contacts = min(12, self.n_elements - 1) + (1 if self.scene.shots else 0)
+        k_trans = (per_elem + 1) * mat.bond_stiffness_n_m + contacts * mat.contact_stiffness_n_m  # +1: an anchor
         if self.scene.floor.enabled:
             k_trans = k_trans + self.scene.floor.stiffness_n_m
         lever2 = (self.bond_rest_length.max() / 2.0) ** 2 if self.n_bonds else 0.0

@@ -166,7 +166,8 @@ def check_value(spec_cls, name: str, value, source: str, key: str):
             raise SceneError(f"expected true or false, got {value!r}", source, key)
         return value
     if isinstance(default, int):
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or float(value) != int(value):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
+                or float(value) != int(value):
             raise SceneError(f"expected a whole number, got {value!r}", source, key)
         value = int(value)
     elif isinstance(default, float):
@@ -200,6 +201,11 @@ def _check_array(value, meta, source, key):
     """Vectors (3 numbers) and lists of vectors, index pairs or numbers (see `param`'s shape)."""
     if not isinstance(value, (list, tuple)):
         raise SceneError(f"expected a list, got {value!r}", source, key)
+    flat = list(value)
+    while flat and isinstance(flat[0], (list, tuple)):
+        flat = [x for item in flat for x in (item if isinstance(item, (list, tuple)) else [item])]
+    if any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in flat):
+        raise SceneError("expected a list of numbers (or of [x, y, z] lists of numbers)", source, key)
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):

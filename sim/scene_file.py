@@ -39,8 +39,13 @@ def apply_overrides(data: dict, overrides: list[str]) -> dict:
         node = data
         for part in path[:-1]:
             if part.startswith("shots[") and part.endswith("]"):
-                index = int(part[6:-1])
                 shots = node.setdefault("shots", [])
+                if not isinstance(shots, list):
+                    raise SceneError("shots must be a list of [[shots]] tables", "--set", ".".join(path))
+                try:
+                    index = int(part[6:-1])
+                except ValueError:
+                    raise SceneError(f"{part!r}: a shot index must be a whole number", "--set", ".".join(path)) from None
                 if not 0 <= index < len(shots):
                     raise SceneError(f"there is no shot {index} (the scene has {len(shots)})", "--set", ".".join(path))
                 node = shots[index]

@@ -16,13 +16,15 @@ import numpy as np
 
 from .fragments import fragment_ids, fragment_table
 from .model import Model, build_model
-from .runtime import init_taichi
+
 from .scene import Scene
-from .state import CRITERIA
+
+from .bonds import CRITERIA
 
 
 class Simulation:
     def __init__(self, model: Model, arch: str | None = None, precision: str | None = None):
+        from .runtime import init_taichi
         from .solver import Solver
         from .state import State
         scene = model.scene

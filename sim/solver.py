@@ -70,46 +70,40 @@ class Solver:
     def _step_kernel(self, advance: ti.i32):
         # advance = 0 only evaluates forces; one kernel serves both so it is compiled once
         h = self.dt * advance
-        if ti.static(self.verlet):
-            self._kick(0.5 * h)
-            self._drift(h)
         # time from an integer step count: summing dt in f32 drifts by ~1e-5 s per second
         self.state.step_index[None] += advance
         self.state.time[None] = ti.cast(self.state.step_index[None], float) * self.dt
-        self._launch_balls()
-        self._forces()
         if ti.static(self.verlet):
-            self._kick(0.5 * h)
+            self._integrate(0.5 * h, h, True)  # half kick with last step's forces, drift, launch due balls
+            self._forces()
+            self._integrate(0.5 * h, 0.0, False)
         else:
-            self._kick(h)
-            self._drift(h)
+            self._integrate(0.0, 0.0, True)
+            self._forces()
+            self._integrate(h, h, False)
 
     # ------------------------------------------------------------------ integration
     @ti.func
-    def _kick(self, h):
+    def _integrate(self, h_kick, h_drift, launch: ti.template()):
+        """Kick velocities by h_kick, then drift positions and orientations by h_drift.
+
+        One loop per body kind (each parallel loop costs a thread-pool round trip, which at 2048
+        elements is a good part of a step).
+        """
         for i in range(self.n):
-            self.v[i] += h * self.f[i] * self.inv_m[i]
-            self.w[i] += h * self.tq[i] * self.inv_i[i]  # spheres: isotropic inertia, no gyroscopic term
+            self.v[i] += h_kick * self.f[i] * self.inv_m[i]
+            self.w[i] += h_kick * self.tq[i] * self.inv_i[i]  # spheres: isotropic inertia, no gyroscopic term
+            if h_drift != 0.0:
+                self.x[i] += h_drift * self.v[i]
+                self.q[i] = quat_mul(quat_from_rotvec(h_drift * self.w[i]), self.q[i]).normalized()
         for k in range(self.b):
             if self.b_active[k]:
-                self.bv[k] += h * self.bf[k] * self.b_inv_m[k]
-                self.bw[k] += h * self.btq[k] * self.b_inv_i[k]
-
-    @ti.func
-    def _drift(self, h):
-        for i in range(self.n):
-            self.x[i] += h * self.v[i]
-            self.q[i] = quat_mul(quat_from_rotvec(h * self.w[i]), self.q[i]).normalized()
-        for k in range(self.b):
-            if self.b_active[k]:
-                self.bx[k] += h * self.bv[k]
-                self.bq[k] = quat_mul(quat_from_rotvec(h * self.bw[k]), self.bq[k]).normalized()
-
-    @ti.func
-    def _launch_balls(self):
-        for k in range(self.b):
-            if self.b_active[k] == 0 and self.state.time[None] >= self.b_launch[k]:
-                self.b_active[k] = 1
+                self.bv[k] += h_kick * self.bf[k] * self.b_inv_m[k]
+                self.bw[k] += h_kick * self.btq[k] * self.b_inv_i[k]
+                self.bx[k] += h_drift * self.bv[k]
+                self.bq[k] = quat_mul(quat_from_rotvec(h_drift * self.bw[k]), self.bq[k]).normalized()
+            elif ti.static(launch) and self.state.time[None] >= self.b_launch[k]:
+                self.b_active[k] = 1  # enters with zero force: its contacts are computed this step
                 self.bf[k] = ti.Vector([0.0, 0.0, 0.0])
                 self.btq[k] = ti.Vector([0.0, 0.0, 0.0])
 
@@ -135,7 +129,6 @@ class Solver:
         ti.loop_config(serialize=True)
         for k in range(self.nb):
             s.bucket_start[k] = 0 if k == 0 else s.bucket_start[k - 1] + s.bucket_count[k - 1]
-        for k in range(self.nb):
             s.bucket_cursor[k] = s.bucket_start[k]
         for i in range(self.n):
             slot = ti.atomic_add(s.bucket_cursor[s.elem_bucket[i]], 1)

@@ -11,7 +11,7 @@ import taichi as ti
 
 from .model import Model, shot_arrays
 
-CRITERIA = ("stretch", "bend", "twist")  # bond_broken_by codes 1, 2, 3 (0: intact)
+from .bonds import CRITERIA  # noqa: F401  (re-exported: the codes of bond_broken_by)
 
 
 def _next_pow2(n: int) -> int:
