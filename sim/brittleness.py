@@ -142,7 +142,7 @@ def load_map(path, max_pixels: int = 64_000_000) -> BrittlenessMap:
     except UnidentifiedImageError as exc:
         raise MapError(f"{name}: not an image Pillow can read") from exc
     except (OSError, ValueError, SyntaxError) as exc:   # truncated or corrupt data, unreadable file
-        raise MapError(f"{name}: cannot decode the image ({exc})") from exc
+        raise MapError(f"{name}: cannot read or decode the image ({exc})") from exc
     return map_from_array(lum, source=name)
 
 

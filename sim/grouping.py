@@ -137,14 +137,13 @@ def _sequential_match(pos, u, v):
 def _greedy_match(ca: np.ndarray, cb: np.ndarray, n_clusters: int) -> np.ndarray:
     """Positions of the bonds that match two clusters when bonds are visited in array order.
 
-    ca[i] != cb[i] are the clusters of bond i. A bond matches its clusters when neither is matched
-    yet. Returns the matching bonds' positions, ascending.
+    ca[i] != cb[i] are the clusters (0..n_clusters-1) of bond i. A bond matches its clusters when
+    neither is matched yet. Returns the matching bonds' positions, ascending.
     """
     m = ca.size
     pos = np.arange(m, dtype=np.intp)
     u, v = ca, cb
     matched = np.zeros(n_clusters, dtype=bool)
-    first = np.full(n_clusters, m, dtype=np.intp)
     won = []
     while pos.size:
         k = pos.size
@@ -152,31 +151,22 @@ def _greedy_match(ca: np.ndarray, cb: np.ndarray, n_clusters: int) -> np.ndarray
             won.append(_sequential_match(pos, u, v))
             break
         # first[c]: the earliest alive bond at cluster c; a bond first at both ends is accepted.
+        first = np.full(n_clusters, m, dtype=np.intp)
         np.minimum.at(first, u, pos)
         np.minimum.at(first, v, pos)
-        win = (first[u] == pos) & (first[v] == pos)
-        first[u] = m
-        first[v] = m
-        won.append(pos[win])
-        matched[u[win]] = True
-        matched[v[win]] = True
-        alive = ~(matched[u] | matched[v])
-        pos, u, v = pos[alive], u[alive], v[alive]
+        win = (np.take(first, u) == pos) & (np.take(first, v) == pos)
+        w = np.compress(win, pos)
+        won.append(w)
+        matched[np.compress(win, u)] = True
+        matched[np.compress(win, v)] = True
+        alive = ~(np.take(matched, u) | np.take(matched, v))
+        pos, u, v = np.compress(alive, pos), np.compress(alive, u), np.compress(alive, v)
         if pos.size > (1.0 - _MIN_PROGRESS) * k:
             won.append(_sequential_match(pos, u, v))
             break
     out = np.concatenate(won) if won else np.zeros(0, dtype=np.intp)
     out.sort()
     return out
-
-
-def _compact(ca: np.ndarray, cb: np.ndarray, n_clusters: int):
-    """Renumber the clusters that appear in (ca, cb) as 0..K-1."""
-    present = np.zeros(n_clusters, dtype=bool)
-    present[ca] = True
-    present[cb] = True
-    remap = np.cumsum(present, dtype=np.intp) - 1
-    return remap[ca], remap[cb], int(remap[-1]) + 1 if n_clusters else 0
 
 
 def bond_levels(bond_pairs, bond_lengths, n_elements, hard=None) -> np.ndarray:
@@ -209,17 +199,17 @@ def bond_levels(bond_pairs, bond_lengths, n_elements, hard=None) -> np.ndarray:
         h, by_element = 0, True
     if rem.size == 0:
         return levels
-    ca, cb, nc = _compact(ca, cb, max(n, 1))
+    nc = max(n, 1)
     while True:
         inside = ca == cb
         if inside.any():
             levels[rem[inside]] = h
-            keep = ~inside
-            rem, ca, cb = rem[keep], ca[keep], cb[keep]
+            keep = np.flatnonzero(~inside)
+            rem, ca, cb = np.take(rem, keep), np.take(ca, keep), np.take(cb, keep)
             if rem.size == 0:
                 break
         won = _greedy_match(ca, cb, nc)
-        wa, wb = ca[won], cb[won]
+        wa, wb = np.take(ca, won), np.take(cb, won)
         if by_element:
             got = np.zeros(rem.size, dtype=bool)
             got[won] = True
@@ -227,15 +217,17 @@ def bond_levels(bond_pairs, bond_lengths, n_elements, hard=None) -> np.ndarray:
             partner = np.full(nc, -1, dtype=np.intp)
             partner[wa] = wb
             partner[wb] = wa
-            got = partner[ca] == cb
-        levels[rem[got]] = h
-        keep = ~got
-        rem, ca, cb = rem[keep], ca[keep], cb[keep]
-        if rem.size == 0:
+            got = np.take(partner, ca) == cb
+        levels[np.compress(got, rem)] = h
+        keep = np.flatnonzero(~got)
+        if keep.size == 0:
             break
+        # Merge each matched pair into one cluster (cluster ids stay in 0..nc-1).
         merged = np.arange(nc, dtype=np.intp)
         merged[wb] = wa
-        ca, cb, nc = _compact(merged[ca], merged[cb], nc)
+        rem = np.take(rem, keep)
+        ca = np.take(merged, np.take(ca, keep))
+        cb = np.take(merged, np.take(cb, keep))
         h += 1
         by_element = False
     return levels
