@@ -27,9 +27,11 @@ every rule that the paper leaves open, so the result is unique for any input:
   be the second, third... bond between two hard pieces: they are grouped as clusters, not as
   elements). If `hard` is all False, the result is the same as with no map (levels start at 0);
   if it is all True, every bond is level 0 and H = 0.
-* **H.** Each level roughly halves the number of clusters, so H is about log2(N) for a connected
-  graph with distinct lengths. The worst case is a graph where one cluster touches many others
-  through its shortest bonds (a star: H = its degree); the cost is O(M) per level.
+* **H.** Each level roughly halves the number of clusters until a few big clusters are left.
+  After that, H grows by one for each small cluster still waiting to be matched, because one big
+  cluster can absorb only one of them per level: the paper wall (2048 elements) gives H = 14
+  (log2 N = 11); 130k random points in a cube give H = 42 (log2 N = 17), with only ~0.2 % of the
+  bonds above level 17. The worst case is a star (H = its degree); the cost is O(M) per level.
 
 Speed: one level is a few vectorised passes over the unassigned bonds. The sequential greedy
 matching of one level is computed as rounds of "locally dominant" bonds (a bond that is the first

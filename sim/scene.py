@@ -41,7 +41,7 @@ class WallSpec:
     elements: int = param(2048, "", "number of elements to pack into the wall; paper: 2048", lo=1, hi=5_000_000)
     element_radius_m: float = param(0.017, "m", "radius r of every element; paper: 0.017", lo=0.0, lo_open=True)
     anchor_height_m: float = param(0.05, "m", "elements whose centre lies within this height of the wall's bottom are tied to their initial point by a breakable gap spring (the wall's foundation: a free-standing 1 m x 0.08 m wall of soft bonds topples by itself); 0: free-standing on the floor", lo=0.0)
-    anchor_strength: float = param(1.0, "", "strength coefficient of the anchor springs: they break when an element moves more than bond_break_strain x 2r x this from its initial point", lo=0.0, lo_open=True)
+    anchor_strength: float = param(10.0, "", "strength coefficient of the anchor springs: they break when an element moves more than bond_break_strain x 2r x this from its initial point (a foundation far stronger than the mortar, so a hit breaks the wall rather than knocking it off the floor)", lo=0.0, lo_open=True)
     packing_iterations: int = param(2000, "", "maximum relaxation sweeps that push overlapping elements apart", lo=1)
 
 
@@ -101,6 +101,19 @@ class Shot:
 
 
 @dataclass
+class FractureSpec:
+    """Bond strengths: hierarchical grouping with a brittleness map (paper sections 3-5) or a baseline."""
+    strategy: str = param("uniform", "", "hierarchical: the paper's grouping and eq. 1; uniform: every bond one strength (fig. 7b); binary: the map without hierarchy, hard p0 and brittle one weak value (fig. 8)", choices=("hierarchical", "uniform", "binary"))
+    map: str = param("", "", "brittleness image (black = hard, white = brittle) on the wall's front face, its top at the wall's top; a relative path is taken from the scene file's folder; empty: no map")
+    map_threshold: float = param(0.5, "", "a pixel is hard when its darkness (1 - luminance, 0..1) is at least this", lo=0.0, hi=1.0)
+    p0: float = param(1.0, "", "strength coefficient of level 0, the strongest (eq. 1); paper: 1.0", lo=0.0, lo_open=True)
+    pH: float = param(0.001, "", "strength coefficient of the top level H, the weakest (eq. 1); paper: 0.001", lo=0.0, lo_open=True)
+    n: float = param(30.0, "", "exponent of eq. 1: large n weakens only the top levels (large fragments), small n all but level 0 (many small ones); paper: 30", lo=0.0, lo_open=True)
+    uniform_strength: float = param(1.0, "", "p of every bond with the uniform strategy; 0: auto, the mean p the hierarchical grouping of the same map gives", lo=0.0)
+    binary_brittle_strength: float = param(0.0, "", "p of the brittle bonds with the binary strategy; 0: auto, the mean hierarchical p of those bonds", lo=0.0)
+
+
+@dataclass
 class SimSpec:
     """Time stepping, backend and run length."""
     dt_s: float = param(2.5e-5, "s", "requested time step; rounded down so a frame is a whole number of steps", lo=0.0, lo_open=True)
@@ -122,9 +135,11 @@ class Scene:
     bonds: BondSpec = field(default_factory=BondSpec)
     material: MaterialSpec = field(default_factory=MaterialSpec)
     floor: FloorSpec = field(default_factory=FloorSpec)
+    fracture: FractureSpec = field(default_factory=FractureSpec)
     shots: list = field(default_factory=list)
     sim: SimSpec = field(default_factory=SimSpec)
     name: str = "scene"
+    source_dir: Optional[str] = None  # folder of the scene file: relative map paths start there
 
     def __post_init__(self):
         if self.wall is None and self.elements is None:
@@ -143,7 +158,7 @@ class Scene:
 
 SECTIONS = {
     "wall": WallSpec, "elements": ElementsSpec, "bonds": BondSpec, "material": MaterialSpec,
-    "floor": FloorSpec, "sim": SimSpec,
+    "floor": FloorSpec, "fracture": FractureSpec, "sim": SimSpec,
 }
 
 
@@ -232,7 +247,8 @@ def validate_scene(scene: Scene, source: str = "<scene>") -> Scene:
     """Cross-field checks that one field's range cannot express. Raises SceneError."""
     if scene.wall is not None and scene.elements is not None:
         raise SceneError("give either [wall] or [elements], not both", source, "elements")
-    specs = [("sim", scene.sim), ("material", scene.material), ("floor", scene.floor), ("bonds", scene.bonds)]
+    specs = [("sim", scene.sim), ("material", scene.material), ("floor", scene.floor), ("bonds", scene.bonds),
+             ("fracture", scene.fracture)]
     specs += [("wall", scene.wall)] if scene.wall is not None else [("elements", scene.elements)]
     specs += [(f"shots[{i}]", s) for i, s in enumerate(scene.shots)]
     for section, spec in specs:  # the Python API path gets the same checks as scene files
@@ -253,6 +269,8 @@ def validate_scene(scene: Scene, source: str = "<scene>") -> Scene:
             raise SceneError(f"has {len(scene.bonds.strength)} entries but there are {len(pairs)} pairs", source, "bonds.strength")
         if np.any(pairs < 0) or np.any(pairs >= n) or np.any(pairs[:, 0] == pairs[:, 1]) or np.any(pairs != np.round(pairs)):
             raise SceneError(f"every pair must name two different elements in 0..{n - 1}", source, "bonds.pairs")
+    if scene.fracture.strategy == "binary" and not scene.fracture.map:
+        raise SceneError("the binary strategy needs a brittleness map: set fracture.map", source, "fracture.strategy")
     if len(scene.shots) > scene.sim.max_balls:
         raise SceneError(f"{len(scene.shots)} shots need at least that many ball slots", source, "sim.max_balls")
     if scene.wall is not None:

@@ -80,7 +80,7 @@ def scene_from_dict(data: dict, source: str = "<scene>") -> Scene:
     name = data.get("name", Path(source).stem if source != "<scene>" else "scene")
     if not isinstance(name, str):
         raise SceneError("must be a string", source, "name")
-    scene = Scene(shots=shots, name=name, **specs)
+    scene = Scene(shots=shots, name=name, source_dir=str(Path(source).parent) if source != "<scene>" else None, **specs)
     if "elements" in specs and "wall" not in specs:
         scene.wall = None
     return validate_scene(scene, source)
@@ -102,4 +102,11 @@ def load_scene(path, overrides: list[str] | None = None) -> Scene:
         raise SceneError(f"not valid TOML: {exc}", source) from None
     data = apply_overrides(data, overrides or [])
     scene = scene_from_dict(data, source)
+    if scene.fracture.map:  # a bad map is a bad scene: report it now, naming the key
+        from .brittleness import MapError
+        from .fracture import load_scene_map
+        try:
+            load_scene_map(scene.fracture, Path(scene.source_dir))
+        except MapError as exc:
+            raise SceneError(str(exc), source, "fracture.map") from None
     return scene

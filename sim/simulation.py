@@ -10,14 +10,20 @@ This is the Python API most users want:
 """
 from __future__ import annotations
 
+import dataclasses
 import time
+from pathlib import Path
 
 import numpy as np
 
 from .fragments import fragment_ids, fragment_table
 from .model import Model, build_model
 
-from .scene import Scene
+from .fracture import FractureControl, Grouping, load_scene_map
+from .metrics import fragment_statistics, shape_iou
+from .scene import FractureSpec, Scene, SceneError, check_value
+
+KEEP = object()  # regroup(): keep the current map
 
 from .bonds import CRITERIA
 
@@ -36,6 +42,10 @@ class Simulation:
         self.solver = Solver(self.state)
         self.wall_time_s = 0.0
         self.frames_done = 0
+        self.fracture = FractureControl(model)
+        self.map = load_scene_map(scene.fracture, Path(scene.source_dir) if scene.source_dir else None)
+        self.grouping = None
+        self.regroup()
 
     @classmethod
     def from_scene(cls, scene: Scene, arch: str | None = None, precision: str | None = None,
@@ -74,6 +84,26 @@ class Simulation:
         self.solver.invalidate()
         self.frames_done = 0
 
+    def regroup(self, bmap=KEEP, **changes) -> Grouping:
+        """Regroup the bonds in place: new map (a BrittlenessMap, or None for no map) and/or new
+        fracture settings (strategy, p0, pH, n, ...). Only bond_level and bond_strength change:
+        no element moves, nothing is re-packed or re-allocated; works paused or running."""
+        t0 = time.perf_counter()
+        if changes:
+            spec = dataclasses.replace(self.scene.fracture, **changes)
+            for f in dataclasses.fields(spec):
+                check_value(FractureSpec, f.name, getattr(spec, f.name), "regroup", f"fracture.{f.name}")
+            self.scene.fracture = spec
+        if bmap is not KEEP:
+            self.map = bmap
+        spec = self.scene.fracture
+        if spec.strategy == "binary" and self.map is None:
+            raise SceneError("the binary strategy needs a brittleness map", "regroup", "fracture.strategy")
+        self.grouping = self.fracture.group(spec, self.map)
+        self.state.set_strengths(self.grouping.strength, self.grouping.levels)
+        self.last_regroup_s = time.perf_counter() - t0
+        return self.grouping
+
     def fire(self, position, velocity, radius_m: float = 0.08, density_kg_m3: float = 7800.0) -> int:
         """Launch a ball now from a free slot; returns the slot, or -1 when all slots are used."""
         slot = self.state.shots_used
@@ -104,6 +134,15 @@ class Simulation:
         from .energy import energies
         return energies(self.model, snap or self.state.to_numpy())
 
+    def shape_iou(self, snap: dict | None = None):
+        """IoU of the hard region's elements with the largest standing fragment (None without a map)."""
+        g = self.grouping
+        if g is None or g.hard_elements is None:
+            return None
+        snap = snap or self.snapshot()
+        return shape_iou(g.hard_elements, snap["fragment_id"], snap["elem_pos"], self.model.elem_pos0,
+                         2.0 * self.model.elem_radius)
+
     def summary(self, snap: dict | None = None) -> dict:
         md, snap = self.model, snap or self.snapshot()
         counts, masses = fragment_table(snap["fragment_id"], md.elem_mass)
@@ -127,7 +166,6 @@ class Simulation:
             "anchors_broken": int(len(md.anchor_elem) - snap["elem_anchored"].sum()),
             "fragments": counts.tolist(),
             "fragment_masses_kg": masses.tolist(),
-            "fragment_count": int(len(counts)),
             "balls_launched": int(active.sum()),
             "frames": self.frames_done,
             "steps": int(steps),
@@ -140,6 +178,14 @@ class Simulation:
             "kinetic_energy_j": e["kinetic_j"],
             "energy_j": e,
             "max_speed_m_s": float(speeds.max()) if len(speeds) else 0.0,
+            "strategy": self.grouping.strategy,
+            "map": self.scene.fracture.map or None,
+            "levels": self.grouping.top_level,
+            "bonds_per_level": self.grouping.bonds_per_level(),
+            "hard_elements": None if self.grouping.hard_elements is None else int(self.grouping.hard_elements.sum()),
+            "shape_iou": self.shape_iou(snap),
+            "standing_tolerance_m": 2.0 * md.elem_radius,
+            **fragment_statistics(counts, masses, self.scene.material.density_kg_m3),
             "arch": self.arch,
             "precision": self.precision,
             "integrator": self.scene.sim.integrator,

@@ -1,0 +1,95 @@
+"""Controlled fracture: from a scene's [fracture] settings (map, strategy, p0/pH/n) to bond strengths.
+
+Strategies (METHOD.md sections 3-5, and the paper's two baselines):
+- `hierarchical`: bonds grouped into levels (sim.grouping, with the map's hard bonds as level 0),
+  p_i = p0 + (pH - p0) (h_i / H)^n (eq. 1);
+- `uniform`: every bond the same strength (`uniform_strength`; 0 = auto: the mean p_i the
+  hierarchical grouping gives, or p0 without a map) — figure 7(b);
+- `binary`: the map without the hierarchy — hard bonds p0, every other bond one weak value
+  (`binary_brittle_strength`; 0 = auto: the mean hierarchical p_i of the brittle bonds) — figure 8.
+The auto values give each baseline the same average strength as the method it is compared with, so
+a comparison tests the *distribution* of strengths, not their overall level.
+
+Grouping moves no element: it only reads the packed layout, so a new map or new p0/pH/n takes
+effect in a running simulation at once (`Simulation.regroup`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from .grouping import bond_levels, strength_from_levels
+
+
+@dataclass
+class Grouping:
+    strategy: str
+    levels: np.ndarray            # (M,) hierarchy level h_i (all 0 for uniform; 0 hard / 1 brittle for binary)
+    strength: np.ndarray          # (M,) p_i
+    hard_bonds: Optional[np.ndarray]     # (M,) bool, None without a map
+    hard_elements: Optional[np.ndarray]  # (N,) bool: element centre in the hard region, None without a map
+
+    @property
+    def top_level(self) -> int:
+        return int(self.levels.max()) if len(self.levels) else 0
+
+    def bonds_per_level(self) -> list:
+        return np.bincount(self.levels, minlength=self.top_level + 1).tolist() if len(self.levels) else []
+
+
+class FractureControl:
+    """Computes and caches groupings of one model. Levels depend only on the map (and the layout),
+    strengths also on p0/pH/n, so moving a slider re-evaluates eq. 1 only."""
+
+    def __init__(self, model):
+        self.model = model
+        mid = 0.5 * (model.elem_pos0[model.bond_pairs[:, 0]] + model.elem_pos0[model.bond_pairs[:, 1]])
+        self._midpoints = mid
+        self._levels_cache = {}
+
+    def _masks(self, bmap, threshold):
+        from .brittleness import hard_bonds, wall_face_uv
+        md = self.model
+        if bmap is None or md.box_lo is None:
+            return None, None
+        u, v = wall_face_uv(md.elem_pos0, md.box_lo, md.box_hi)
+        return hard_bonds(self._midpoints, md.box_lo, md.box_hi, bmap, threshold), bmap.is_hard(u, v, threshold)
+
+    def _levels(self, bmap, threshold, hard):
+        key = (id(bmap), threshold)
+        if key not in self._levels_cache:
+            md = self.model
+            self._levels_cache = {key: bond_levels(md.bond_pairs, md.bond_rest_length, md.n_elements, hard)}
+        return self._levels_cache[key]
+
+    def group(self, spec, bmap=None) -> Grouping:
+        md = self.model
+        hard, hard_elements = self._masks(bmap, spec.map_threshold)
+        m = md.n_bonds
+        if m == 0:
+            return Grouping(spec.strategy, np.zeros(0, np.int32), np.ones(0), hard, hard_elements)
+        hier_levels = self._levels(bmap, spec.map_threshold, hard)
+        hier_strength = strength_from_levels(hier_levels, spec.p0, spec.pH, spec.n)
+        if spec.strategy == "hierarchical":
+            return Grouping("hierarchical", hier_levels.astype(np.int32), hier_strength, hard, hard_elements)
+        if spec.strategy == "uniform":
+            p = spec.uniform_strength or (float(hier_strength.mean()) if hard is not None else spec.p0)
+            return Grouping("uniform", np.zeros(m, np.int32), np.full(m, p), hard, hard_elements)
+        if hard is None:
+            raise ValueError("the binary strategy needs a brittleness map (fracture.map)")
+        weak = spec.binary_brittle_strength or (float(hier_strength[~hard].mean()) if (~hard).any() else spec.pH)
+        return Grouping("binary", (~hard).astype(np.int32), np.where(hard, spec.p0, weak), hard, hard_elements)
+
+
+def load_scene_map(spec, scene_dir: Optional[Path] = None):
+    """The scene's brittleness map, or None. A relative path is taken from the scene file's folder."""
+    from .brittleness import load_map
+    if not spec.map:
+        return None
+    path = Path(spec.map)
+    if not path.is_absolute() and scene_dir is not None and (scene_dir / path).exists():
+        path = scene_dir / path
+    return load_map(path)
