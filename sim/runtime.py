@@ -1,6 +1,8 @@
 """Choosing the Taichi backend. Entry points call `init_taichi`; nothing initialises at import."""
 from __future__ import annotations
 
+import os
+
 import taichi as ti
 
 ARCHES = {"cpu": "cpu", "gpu": "gpu", "cuda": "cuda", "vulkan": "vulkan", "metal": "metal"}
@@ -31,8 +33,12 @@ def init_taichi(arch: str = "cpu", precision: str = "f32", *, force: bool = Fals
     same_fp = running is not None and ti.lang.impl.get_runtime().default_fp == fp
     if not force and same_fp and (arch == "gpu" and running != "x64" or running == _taichi_name(arch)):
         return running
+    options = {}
+    threads = os.environ.get("SHATTERBOX_CPU_THREADS")  # for running several simulations side by side
+    if threads:
+        options["cpu_max_num_threads"] = int(threads)
     ti.init(arch=getattr(ti, ARCHES[arch]), default_fp=fp, default_ip=ti.i32, random_seed=0,
-            offline_cache=True, log_level=ti.WARN)
+            offline_cache=True, log_level=ti.WARN, **options)
     return current_arch()
 
 

@@ -1,0 +1,76 @@
+"""Controlled fracture wired into a simulation: strategies, maps from scene files, regroup in place."""
+import numpy as np
+import pytest
+from conftest import ROOT
+
+from sim import SceneError, Simulation, load_scene
+from sim.brittleness import load_map
+from sim.grouping import strength_from_levels
+
+SILHOUETTE = ROOT / "scenes" / "silhouette.toml"
+
+
+@pytest.fixture(scope="module")
+def sim():
+    scene = load_scene(SILHOUETTE)
+    scene.shots = []
+    return Simulation.from_scene(scene, arch="cpu")
+
+
+def test_map_scene_groups_hard_bonds_at_level_zero(sim):
+    g = sim.grouping
+    assert g.strategy == "hierarchical"
+    assert g.hard_bonds.any() and (~g.hard_bonds).any()
+    assert np.all(g.levels[g.hard_bonds] == 0) and np.all(g.levels[~g.hard_bonds] >= 1)
+    np.testing.assert_allclose(g.strength, strength_from_levels(g.levels, 1.0, 0.001, 30.0))
+    fields = sim.state.to_numpy()
+    np.testing.assert_array_equal(fields["bond_level"], g.levels)
+    np.testing.assert_allclose(fields["bond_strength"], g.strength, rtol=1e-6)
+    # hard elements are the ones whose centre is on black pixels of the silhouette
+    frac = g.hard_elements.mean()
+    assert 0.15 < frac < 0.4
+
+
+def test_regroup_changes_strengths_without_moving_anything(sim):
+    sim.step(20)
+    before = sim.state.to_numpy()
+    sim.regroup(n=0.001)
+    mid = sim.state.to_numpy()
+    for key in ("elem_pos", "elem_vel", "elem_quat", "elem_omega", "bond_intact"):
+        np.testing.assert_array_equal(before[key], mid[key], err_msg=key)
+    assert mid["time_s"] == before["time_s"]
+    g = sim.grouping
+    np.testing.assert_allclose(mid["bond_strength"], strength_from_levels(g.levels, 1.0, 0.001, 0.001), rtol=1e-6)
+    assert (mid["bond_strength"] < 0.01).mean() > 0.5  # n = 0.001: everything above level 0 is weak
+    sim.regroup(load_map(ROOT / "maps" / "upper_half_brittle.png"), n=30.0)
+    after = sim.state.to_numpy()
+    np.testing.assert_array_equal(before["elem_pos"], after["elem_pos"])
+    y = sim.model.elem_pos0[:, 1]
+    assert sim.grouping.hard_elements[y < 0.49].all() and not sim.grouping.hard_elements[y > 0.51].any()
+    sim.step(5)  # still steps after a regroup
+    assert sim.time_s > before["time_s"]
+
+
+def test_baselines_have_the_matched_mean_strength():
+    scene = load_scene(SILHOUETTE)
+    scene.shots = []
+    s = Simulation.from_scene(scene, arch="cpu")
+    hier = s.grouping.strength.copy()
+    hard = s.grouping.hard_bonds
+    uni = s.regroup(strategy="uniform", uniform_strength=0.0)
+    assert np.all(uni.strength == uni.strength[0]) and uni.strength[0] == pytest.approx(hier.mean())
+    binary = s.regroup(strategy="binary")
+    assert np.all(binary.strength[hard] == 1.0)
+    assert binary.strength[~hard] == pytest.approx(np.full((~hard).sum(), hier[~hard].mean()))
+    fixed = s.regroup(strategy="uniform", uniform_strength=0.3)
+    assert np.all(fixed.strength == 0.3)
+
+
+def test_bad_map_in_a_scene_names_the_key(tmp_path):
+    text = SILHOUETTE.read_text().replace("../maps/silhouette.png", "no_such_map.png")
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(SceneError, match=r"fracture\.map.*no_such_map\.png"):
+        load_scene(path)
+    with pytest.raises(SceneError, match="binary strategy needs a brittleness map"):
+        load_scene(ROOT / "scenes" / "default.toml", ["fracture.strategy=binary"])
