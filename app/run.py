@@ -72,7 +72,7 @@ def run_scene(args) -> int:
     else:
         print(summary_json(summary), file=getattr(args, "stdout", sys.stdout))
     if args.state:
-        save_state(args.state, model, snap)
+        save_state(args.state, model, snap, sim.initial_pos)
     if recorder is not None:
         recorder.save(args.trajectory, model, snap)
     return code

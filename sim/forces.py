@@ -82,8 +82,8 @@ def bond_state(xa, qa, va, wa, attach_a, xb, qb, vb, wb, attach_b, rest_length):
     The spring joins two attachment points fixed in the elements' body frames, both at the bond
     midpoint at rest; their gap is the paper's displacement from the initial relative position
     measured in the elements' own frames (eq. 7), so the spring restores length and direction, and
-    a rigid motion of the pair costs nothing. Returns: axial strain, bend angle (largest over the
-    two ends, in each end's body frame), signed twist angle about the rest axis of a, world lever
+    a rigid motion of the pair costs nothing. Returns: axial strain, the bond direction in a's and
+    in b's body frame (a -> b and b -> a), signed twist angle about the rest axis of a, world lever
     arms of both ends, the gap b - a between the attachment points and its rate.
     """
     ra = quat_rotate(qa, attach_a)
@@ -96,8 +96,13 @@ def bond_state(xa, qa, va, wa, attach_a, xb, qb, vb, wb, attach_b, rest_length):
     rb -= 0.5 * gap
     d = xb - xa
     strain = (d.norm() - rest_length) / rest_length
-    bend = ti.max(angle_between(attach_a, quat_rotate_inv(qa, d)),
-                  angle_between(attach_b, quat_rotate_inv(qb, -d)))
     q_rel = quat_mul(quat_conj(qa), qb)  # b's orientation seen in a's body frame
     twist = twist_angle(q_rel, attach_a.normalized())
-    return strain, bend, twist, ra, rb, gap, gap_vel
+    return strain, quat_rotate_inv(qa, d), quat_rotate_inv(qb, -d), twist, ra, rb, gap, gap_vel
+
+
+@ti.func
+def bend_angle(dir_a, ref_a, dir_b, ref_b):
+    """Largest angle, over the two ends, between the bond's reference and current directions, each
+    measured in that end's body frame."""
+    return ti.max(angle_between(ref_a, dir_a), angle_between(ref_b, dir_b))

@@ -66,6 +66,13 @@ class FractureControl:
         return self._levels_cache[key]
 
     def group(self, spec, bmap=None) -> Grouping:
+        """The grouping for these settings; p_i is also scaled by the model's per-bond strengths
+        (explicit `bonds.strength`, 1 otherwise)."""
+        g = self._group(spec, bmap)
+        g.strength = g.strength * self.model.bond_strength
+        return g
+
+    def _group(self, spec, bmap) -> Grouping:
         md = self.model
         hard, hard_elements = self._masks(bmap, spec.map_threshold)
         m = md.n_bonds

@@ -31,13 +31,15 @@ class TrajectoryRecorder:
                             elem_radius=np.float32(model.elem_radius), bond_pairs=model.bond_pairs.astype(np.int32))
 
 
-def save_state(path, model, snap: dict):
+def save_state(path, model, snap: dict, initial_pos=None):
+    """Final state; `elem_pos0` is the state at t = 0 (after settling), `elem_pos_packed` the packing."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     keys = ["elem_pos", "elem_vel", "elem_quat", "elem_omega", "bond_pairs", "bond_intact", "bond_level",
             "bond_strength", "bond_broken_by", "bond_broken_time", "fragment_id", "ball_pos", "ball_vel",
             "ball_active", "ball_radius"]
-    np.savez_compressed(path, elem_pos0=model.elem_pos0, elem_mass=model.elem_mass,
+    np.savez_compressed(path, elem_pos0=model.elem_pos0 if initial_pos is None else initial_pos,
+                        elem_pos_packed=model.elem_pos0, elem_mass=model.elem_mass,
                         elem_radius=np.float64(model.elem_radius), time_s=np.float64(snap["time_s"]),
                         **{k: snap[k] for k in keys})
 

@@ -42,6 +42,8 @@ class WallSpec:
     element_radius_m: float = param(0.017, "m", "radius r of every element; paper: 0.017", lo=0.0, lo_open=True)
     anchor_height_m: float = param(0.05, "m", "elements whose centre lies within this height of the wall's bottom are tied to their initial point by a breakable gap spring (the wall's foundation: a free-standing 1 m x 0.08 m wall of soft bonds topples by itself); 0: free-standing on the floor", lo=0.0)
     anchor_strength: float = param(10.0, "", "strength coefficient of the anchor springs: they break when an element moves more than bond_break_strain x 2r x this from its initial point (a foundation far stronger than the mortar, so a hit breaks the wall rather than knocking it off the floor)", lo=0.0, lo_open=True)
+    settle_s: float = param(0.05, "s", "before t = 0 the wall is put in its static equilibrium under gravity (a sparse linear solve), settles for this long with breaking off and extra drag, and breaking is then measured from the settled state: a bond only breaks on what a hit adds to the weight it already carries (weak bonds, p_i ~ 0.001, would otherwise snap under the wall's own weight); 0: no settling", lo=0.0)
+    settle_drag_per_s: float = param(100.0, "1/s", "velocity drag while settling (removes the settling oscillation)", lo=0.0)
     packing_iterations: int = param(2000, "", "maximum relaxation sweeps that push overlapping elements apart", lo=1)
 
 
@@ -58,7 +60,7 @@ class ElementsSpec:
 class BondSpec:
     """Gap springs: Delaunay edges of the element centres, or an explicit list."""
     pairs: tuple = param((), "", "explicit bonds as [i, j] element index pairs; empty: Delaunay edges (wall) or none (explicit elements)", shape="pairs")
-    strength: tuple = param((), "", "strength coefficient p_i of each explicit pair (default 1: the material's thresholds)", lo=0.0, lo_open=True, shape="scalars")
+    strength: tuple = param((), "", "strength coefficient of each explicit pair, multiplying the p_i of the [fracture] strategy (default 1)", lo=0.0, lo_open=True, shape="scalars")
     delaunay: bool = param(True, "", "make bonds from the 3-D Delaunay edges of the element centres when no pairs are given")
     max_length_factor: float = param(2.0, "", "Delaunay edges longer than this x 2r are dropped: they join elements with room for a third one between them (mostly hull slivers along the wall faces)", lo=1.0)
 

@@ -46,6 +46,8 @@ class Simulation:
         self.map = load_scene_map(scene.fracture, Path(scene.source_dir) if scene.source_dir else None)
         self.grouping = None
         self.regroup()
+        self.settle_time_s = 0.0
+        self._settled_pose = self._settle()
 
     @classmethod
     def from_scene(cls, scene: Scene, arch: str | None = None, precision: str | None = None,
@@ -75,12 +77,50 @@ class Simulation:
         self.step(self.scene.steps_per_frame)
         self.frames_done += 1
 
+    @property
+    def initial_pos(self) -> np.ndarray:
+        """Element centres at t = 0: the settled wall, or the packing when there was no settling."""
+        if self._settled_pose is None:
+            return self.model.elem_pos0
+        return self._settled_pose["elem_pos"].astype(np.float64)
+
+    def _settle(self):
+        """Let the wall settle under gravity (breaking off, drag on), then make that state t = 0 and
+        the reference breaking is measured from. Returns the settled pose, or None."""
+        wall = self.scene.wall
+        if wall is None or wall.settle_s <= 0:
+            return None
+        t0 = time.perf_counter()
+        st = self.state
+        if self.model.n_bonds and len(self.model.anchor_elem):  # start from the static solution
+            from .equilibrium import rotvec_to_quat, static_equilibrium
+            u, theta = static_equilibrium(self.model, self.scene.sim.gravity_m_s2)
+            st.elem_pos.from_numpy((self.model.elem_pos0 + u).astype(st._np_float))
+            st.elem_quat.from_numpy(rotvec_to_quat(theta).astype(st._np_float))
+        launch = st.ball_launch_time.to_numpy()
+        st.ball_launch_time.fill(np.inf)  # no ball flies while the wall settles
+        st.breaking_enabled[None], st.drag_per_s[None] = 0, wall.settle_drag_per_s
+        self.solver.step(max(1, round(wall.settle_s / self.dt)))
+        st.elem_vel.fill(0.0)
+        st.elem_omega.fill(0.0)
+        self.solver.capture_reference()
+        st.breaking_enabled[None], st.drag_per_s[None] = 1, 0.0
+        st.ball_launch_time.from_numpy(launch)
+        st.time[None], st.step_index[None], st.steps = 0.0, 0, 0
+        self.solver.invalidate()
+        self._sync()
+        self.settle_time_s = time.perf_counter() - t0
+        return st.save_pose()
+
     def reset(self):
-        """Back to the initial packed wall; the current bond strengths and levels are kept."""
+        """Back to the initial (settled) wall, no re-packing; the current bond strengths and levels
+        are kept."""
         strength, level = self.state.bond_strength.to_numpy(), self.state.bond_level.to_numpy()
         self.state.reset()
         if self.model.n_bonds:
             self.state.set_strengths(strength[: self.model.n_bonds], level[: self.model.n_bonds])
+        if self._settled_pose is not None:
+            self.state.load_pose(self._settled_pose)
         self.solver.invalidate()
         self.frames_done = 0
 
@@ -140,7 +180,7 @@ class Simulation:
         if g is None or g.hard_elements is None:
             return None
         snap = snap or self.snapshot()
-        return shape_iou(g.hard_elements, snap["fragment_id"], snap["elem_pos"], self.model.elem_pos0,
+        return shape_iou(g.hard_elements, snap["fragment_id"], snap["elem_pos"], self.initial_pos,
                          2.0 * self.model.elem_radius)
 
     def summary(self, snap: dict | None = None) -> dict:
@@ -174,6 +214,7 @@ class Simulation:
             "stable_dt_estimate_s": md.stable_dt_estimate(),
             "sim_time_s": self.time_s,
             "wall_time_s": self.wall_time_s,
+            "settle_time_s": self.settle_time_s,
             "element_steps_per_s": md.n_elements * steps / self.wall_time_s if self.wall_time_s > 0 else 0.0,
             "kinetic_energy_j": e["kinetic_j"],
             "energy_j": e,

@@ -13,7 +13,7 @@ Material constants are compile-time constants of the kernel; values users change
 
 import taichi as ti
 
-from .forces import bond_state, floor_contact, hash_cell, same_cell, sphere_contact
+from .forces import bend_angle, bond_state, floor_contact, hash_cell, same_cell, sphere_contact
 from .quat import quat_from_rotvec, quat_mul
 from .state import State
 
@@ -61,6 +61,22 @@ class Solver:
         self.forces_valid = True
         self.state.steps += count
 
+    @ti.kernel
+    def capture_reference(self):
+        """Make the current state the reference that breaking is measured from."""
+        s = self.state
+        for m in range(self.m):
+            a, b = s.bond_pairs[m][0], s.bond_pairs[m][1]
+            strain, dir_a, dir_b, twist, ra, rb, gap, gap_vel = bond_state(
+                self.x[a], self.q[a], self.v[a], self.w[a], s.bond_attach_a[m],
+                self.x[b], self.q[b], self.v[b], self.w[b], s.bond_attach_b[m], s.bond_rest_length[m])
+            s.bond_ref_strain[m] = strain
+            s.bond_ref_dir_a[m] = dir_a
+            s.bond_ref_dir_b[m] = dir_b
+            s.bond_ref_twist[m] = twist
+        for i in range(self.n):
+            s.elem_anchor_ref[i] = self.x[i]
+
     def invalidate(self):
         """Call after writing positions/velocities from outside, so Verlet recomputes forces."""
         self.forces_valid = False
@@ -90,9 +106,10 @@ class Solver:
         One loop per body kind (each parallel loop costs a thread-pool round trip, which at 2048
         elements is a good part of a step).
         """
+        drag = ti.exp(-self.state.drag_per_s[None] * h_kick)  # only while settling; 1 otherwise
         for i in range(self.n):
-            self.v[i] += h_kick * self.f[i] * self.inv_m[i]
-            self.w[i] += h_kick * self.tq[i] * self.inv_i[i]  # spheres: isotropic inertia, no gyroscopic term
+            self.v[i] = drag * (self.v[i] + h_kick * self.f[i] * self.inv_m[i])
+            self.w[i] = drag * (self.w[i] + h_kick * self.tq[i] * self.inv_i[i])  # isotropic inertia: no gyroscopic term
             if h_drift != 0.0:
                 self.x[i] += h_drift * self.v[i]
                 self.q[i] = quat_mul(quat_from_rotvec(h_drift * self.w[i]), self.q[i]).normalized()
@@ -149,16 +166,21 @@ class Solver:
         for m in range(self.m):
             if s.bond_intact[m]:
                 a, b = s.bond_pairs[m][0], s.bond_pairs[m][1]
-                strain, bend, twist, ra, rb, gap, gap_vel = bond_state(
+                strain, dir_a, dir_b, twist, ra, rb, gap, gap_vel = bond_state(
                     self.x[a], self.q[a], self.v[a], self.w[a], s.bond_attach_a[m],
                     self.x[b], self.q[b], self.v[b], self.w[b], s.bond_attach_b[m], s.bond_rest_length[m])
+                # breaking is measured from the reference state (the settled, self-loaded wall), so
+                # a weak bond is not broken by the weight it already carried when the wall stood
+                bend = bend_angle(dir_a, s.bond_ref_dir_a[m], dir_b, s.bond_ref_dir_b[m])
                 p = s.bond_strength[m]
                 code = 0
-                if ti.abs(strain) > self.eps_break * p:
+                if s.breaking_enabled[None] == 0:
+                    code = 0
+                elif ti.abs(strain - s.bond_ref_strain[m]) > self.eps_break * p:
                     code = 1
                 elif bend > self.bend_break * p:
                     code = 2
-                elif ti.abs(twist) > self.twist_break * p:
+                elif ti.abs(twist - s.bond_ref_twist[m]) > self.twist_break * p:
                     code = 3
                 if code != 0:
                     s.bond_intact[m] = 0
@@ -190,7 +212,7 @@ class Solver:
                         torque += s.bond_torque_b[m]
             if s.elem_anchored[i]:  # a breakable zero-length gap spring to the element's initial point
                 offset = xi - s.elem_anchor_point[i]
-                if offset.norm() > self.anchor_break:
+                if s.breaking_enabled[None] and (xi - s.elem_anchor_ref[i]).norm() > self.anchor_break:
                     s.elem_anchored[i] = 0
                 else:
                     force += -self.k_b * offset - self.eta_b * vi

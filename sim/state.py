@@ -53,6 +53,12 @@ class State:
         # anchors: 1 while an element is tied to its initial point (the wall's foundation)
         self.elem_anchored = ti.field(ti.i32, n)
         self.elem_anchor_point = ti.Vector.field(3, float, n)
+        self.elem_anchor_ref = ti.Vector.field(3, float, n)     # breaking reference of the anchors
+        # breaking reference of each bond (see Simulation.settle): strain, body-frame directions, twist
+        self.bond_ref_strain = ti.field(float, mb)
+        self.bond_ref_dir_a = ti.Vector.field(3, float, mb)
+        self.bond_ref_dir_b = ti.Vector.field(3, float, mb)
+        self.bond_ref_twist = ti.field(float, mb)
         self.adj_offset = ti.field(ti.i32, n + 1)
         self.adj_bond = ti.field(ti.i32, max(2 * m, 1))
         self.adj_side = ti.field(ti.i32, max(2 * m, 1))
@@ -79,6 +85,8 @@ class State:
         self.time = ti.field(float, ())
         self.step_index = ti.field(ti.i32, ())  # i32: software Vulkan has no 64-bit integers
         self.gravity = ti.Vector.field(3, float, ())
+        self.breaking_enabled = ti.field(ti.i32, ())
+        self.drag_per_s = ti.field(float, ())    # velocity damping, used only while settling
         self.steps = 0
         self._vec3, self._vec4 = vec3, vec4
         self.reset()
@@ -100,6 +108,10 @@ class State:
             self.bond_rest_length.from_numpy(md.bond_rest_length.astype(self._np_float))
             self.bond_strength.from_numpy(md.bond_strength.astype(self._np_float))
             self.bond_level.from_numpy(md.bond_level.astype(np.int32))
+            self.bond_ref_strain.fill(0.0)
+            self.bond_ref_dir_a.from_numpy(md.bond_attach[:, 0].astype(self._np_float))
+            self.bond_ref_dir_b.from_numpy(md.bond_attach[:, 1].astype(self._np_float))
+            self.bond_ref_twist.fill(0.0)
             offset, bond, side = md.adjacency
             self.adj_bond.from_numpy(bond.astype(np.int32))
             self.adj_side.from_numpy(side.astype(np.int32))
@@ -108,6 +120,7 @@ class State:
         anchored[md.anchor_elem] = 1
         self.elem_anchored.from_numpy(anchored)
         self.elem_anchor_point.from_numpy(md.elem_pos0.astype(self._np_float))
+        self.elem_anchor_ref.from_numpy(md.elem_pos0.astype(self._np_float))
         self.bond_intact.fill(1)
         self.bond_broken_by.fill(0)
         self.bond_broken_time.fill(np.inf)
@@ -124,8 +137,21 @@ class State:
         self.shots_used = len(sc.shots)
         self.time[None] = 0.0
         self.step_index[None] = 0
+        self.breaking_enabled[None] = 1
+        self.drag_per_s[None] = 0.0
         self.gravity[None] = sc.sim.gravity_m_s2
         self.steps = 0
+
+    POSE = ("elem_pos", "elem_quat", "elem_anchor_ref", "bond_ref_strain", "bond_ref_dir_a", "bond_ref_dir_b",
+            "bond_ref_twist")
+
+    def save_pose(self) -> dict:
+        """Positions, orientations and breaking references: what `load_pose` restores."""
+        return {name: getattr(self, name).to_numpy() for name in self.POSE}
+
+    def load_pose(self, pose: dict):
+        for name in self.POSE:
+            getattr(self, name).from_numpy(pose[name])
 
     @property
     def _np_float(self):

@@ -129,7 +129,7 @@ def test_contact_restitution_matches_spring_dashpot(arch):
 
 def _small_wall(shot_speed, damping=True, breakable=True, gravity=False):
     from sim import Scene, Shot, SimSpec, WallSpec, FloorSpec
-    scene = Scene(wall=WallSpec(size_m=(0.24, 0.24, 0.08), elements=96, anchor_height_m=0.0),
+    scene = Scene(wall=WallSpec(size_m=(0.24, 0.24, 0.08), elements=96, anchor_height_m=0.0, settle_s=0.0),
                   floor=FloorSpec(enabled=False),
                   sim=SimSpec(frames=30, gravity_m_s2=(0.0, -9.81 if gravity else 0.0, 0.0), seed=3),
                   shots=[Shot(time_s=0.0, position_m=(0.03, 0.15, 0.14), velocity_m_s=(0.0, 0.0, -shot_speed),

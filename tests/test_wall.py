@@ -42,3 +42,17 @@ def test_wall_breaks_into_fragments_when_shot():
     assert sum(s["fragments"]) == s["elements"]
     # the ball went through or stuck in the wall: it lost speed
     assert np.linalg.norm(sim.state.to_numpy()["ball_vel"][0]) < 15.0
+
+
+@pytest.mark.parametrize("settle_s, expect_breaks", [(0.05, False), (0.0, True)])
+def test_weak_bonds_survive_the_walls_own_weight_after_settling(settle_s, expect_breaks):
+    """p_i = 0.001 (the paper's weakest level): after settling, breaking is measured from the loaded
+    wall, so nothing breaks without a hit; measured from the unloaded packing, gravity alone snaps them."""
+    from sim import FractureSpec
+    scene = Scene(wall=WallSpec(**STRIP, settle_s=settle_s), fracture=FractureSpec(uniform_strength=0.001),
+                  sim=SimSpec(frame_rate_hz=20.0))
+    sim = Simulation.from_scene(scene, arch="cpu")
+    for _ in range(3):  # 0.15 s
+        sim.step_frame()
+    broken = sim.summary()["bonds_broken"]
+    assert (broken > 50) if expect_breaks else (broken == 0), broken
