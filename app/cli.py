@@ -22,6 +22,9 @@ def _add_scene_args(p: argparse.ArgumentParser):
                    help="Taichi backend (default: the scene's sim.arch, normally cpu)")
     p.add_argument("--precision", choices=["f32", "f64"], default=None,
                    help="floating-point precision (default: the scene's sim.precision)")
+    p.add_argument("--map", metavar="IMG", default=None,
+                   help="brittleness map image (black = hard, white = brittle) for the wall's front face; "
+                        "implies --set fracture.strategy=hierarchical unless --set says otherwise")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
                    help="override a scene value, e.g. --set material.bond_break_strain=0.02 "
                         "--set shots[0].velocity_m_s=[0,0,-20]; repeatable")

@@ -14,7 +14,12 @@ from sim.scene_file import load_scene
 
 
 def apply_cli_overrides(args) -> list[str]:
-    overrides = list(args.overrides)
+    """Flags become --set overrides (so they get the scene file's checks); explicit --set wins."""
+    overrides = []
+    if getattr(args, "map", None):
+        from pathlib import Path
+        overrides += [f'fracture.map="{Path(args.map).resolve().as_posix()}"', 'fracture.strategy="hierarchical"']
+    overrides += list(args.overrides)
     if args.arch:
         overrides.append(f'sim.arch="{args.arch}"')
     if args.precision:

@@ -45,8 +45,9 @@ def main():
     args = ap.parse_args()
     maps = [load_map(ROOT / "maps" / f"{n}.png") for n in ("silhouette", "upper_half_brittle", "star")]
     rows = []
-    for label, wall in (("paper wall", WallSpec()),
-                        ("big wall", WallSpec(size_m=(6.0, 3.0, 0.36), elements=args.big_elements, element_radius_m=0.017))):
+    # settle_s = 0: the regroup cost does not depend on the start state, and the big wall skips a 1M-DOF solve
+    for label, wall in (("paper wall", WallSpec(settle_s=0.0)),
+                        ("big wall", WallSpec(size_m=(6.0, 3.0, 0.36), elements=args.big_elements, element_radius_m=0.017, settle_s=0.0))):
         t0 = time.perf_counter()
         sim = Simulation.from_scene(Scene(wall=wall), arch="cpu")
         build = time.perf_counter() - t0

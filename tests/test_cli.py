@@ -318,3 +318,19 @@ def test_summary_printed_on_stdout(stdout_run):
 def test_stdout_is_only_json(stdout_run):
     summary = json.loads(stdout_run[0].stdout)
     assert summary["frames"] == 1
+
+
+def test_map_flag_groups_the_wall(tmp_path):
+    path = tmp_path / "small.toml"
+    path.write_text(SMALL)
+    out = tmp_path / "s.json"
+    proc = shatterbox("run", path, "--frames", "0", "--quiet", "--map", ROOT / "maps" / "upper_half_brittle.png",
+                      "--summary", out)
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(out.read_text())
+    assert summary["strategy"] == "hierarchical" and summary["map"].endswith("upper_half_brittle.png")
+    assert summary["levels"] >= 2 and sum(summary["bonds_per_level"]) == summary["bonds"]
+    assert 0.0 < summary["hard_elements"] < summary["elements"]
+    assert summary["shape_iou"] == pytest.approx(summary["hard_elements"] / summary["elements"], abs=0.05)
+    bad = shatterbox("run", path, "--frames", "0", "--quiet", "--map", tmp_path / "nope.png")
+    assert bad.returncode == 2 and "nope.png" in bad.stderr and "Traceback" not in bad.stderr

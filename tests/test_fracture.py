@@ -74,3 +74,15 @@ def test_bad_map_in_a_scene_names_the_key(tmp_path):
         load_scene(path)
     with pytest.raises(SceneError, match="binary strategy needs a brittleness map"):
         load_scene(ROOT / "scenes" / "default.toml", ["fracture.strategy=binary"])
+
+
+def test_every_shipped_scene_loads_and_map_scenes_aim_at_brittle_pixels():
+    from sim.brittleness import wall_face_uv
+    for path in sorted((ROOT / "scenes").glob("*.toml")):
+        scene = load_scene(path)
+        assert scene.shots, path
+        if scene.fracture.map:
+            bmap = load_map((path.parent / scene.fracture.map).resolve())
+            pts = np.array([s.position_m for s in scene.shots])
+            u, v = wall_face_uv(pts, (-0.5, 0.0, -0.04), (0.5, 1.0, 0.04))
+            assert not bmap.is_hard(u, v).any(), f"{path.name}: a shot is aimed at the hard region"
