@@ -1,0 +1,325 @@
+"""Rendering data: element cells as one world-space triangle buffer, element colours, the camera.
+
+`CellMesh` uploads the build-time Voronoi cells (`model.cells`, body-frame vertices relative to each
+element centre) once, and its `update` kernel writes every frame one flat-shaded vertex buffer:
+three corners per cell triangle, moved and rotated with the owning element, with the triangle's
+normal and the element's colour at each corner. Corners are not shared between triangles, so the
+cells look faceted (shared vertices would average the normals across a cell's edges) and the buffer
+is drawn without an index buffer.
+
+`element_colours(sim, mode)` gives one RGB colour per element for the colour modes in
+`COLOR_MODES`; `Camera` is a plain description of a perspective view (vertical field of view, as
+GGUI uses) that can also project points to pixels.
+
+Everything here that makes Taichi fields needs Taichi initialised first (a `Simulation` does it).
+Drawing them is `app/viewers.py`.
+"""
+
+
+import colorsys
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import taichi as ti
+
+from sim.quat import quat_rotate
+
+COLOR_MODES = ("material", "fragment", "level", "strength")
+
+STONE = np.array([0.60, 0.58, 0.55], dtype=np.float32)           # material mode base colour
+FRAGMENT_MAIN = np.array([170, 165, 155], dtype=np.float32) / 255  # fragment 0 (the largest), as app/pictures.py
+NO_BONDS = np.array([0.45, 0.45, 0.45], dtype=np.float32)        # level/strength mode: an element without bonds
+# level/strength ramp from hard (strong, level 0) to brittle (weak, top level): dark blue -> teal -> yellow
+_RAMP = np.array([[0.16, 0.11, 0.42], [0.17, 0.40, 0.56], [0.13, 0.62, 0.53], [0.45, 0.80, 0.33], [0.99, 0.91, 0.14]],
+                 dtype=np.float32)
+
+
+# --- camera -----------------------------------------------------------------------------------
+@dataclass
+class Camera:
+    """A perspective camera. fov_deg is the vertical field of view (GGUI's convention).
+
+    The defaults look at the default 1 m x 1 m wall from the +z side, slightly above, with the whole
+    wall and some floor in view at a 16:9 aspect (`Camera.framing` computes such a view for any box).
+    """
+    position: tuple = (0.0, 1.125, 1.405)
+    lookat: tuple = (0.0, 0.47, 0.0)
+    up: tuple = (0.0, 1.0, 0.0)
+    fov_deg: float = 45.0
+
+    @classmethod
+    def framing(cls, box_lo, box_hi, aspect: float = 16 / 9, fov_deg: float = 45.0, elevation_deg: float = 25.0,
+                margin: float = 1.25) -> "Camera":
+        """Look at the box from +z and `elevation_deg` above (for the default wall: just above its
+        top, so the top face shows), close enough that the box fills the view with `margin` to
+        spare (the floor in front shows below it)."""
+        lo, hi = np.asarray(box_lo, dtype=np.float64), np.asarray(box_hi, dtype=np.float64)
+        centre, size = 0.5 * (lo + hi), hi - lo
+        half = margin * max(0.5 * size[1], 0.5 * size[0] / aspect)
+        dist = half / math.tan(math.radians(fov_deg) / 2) + 0.5 * size[2]
+        e = math.radians(elevation_deg)
+        lookat = centre - np.array([0.0, 0.03 * size[1], 0.0])
+        position = lookat + dist * np.array([0.0, math.sin(e), math.cos(e)])
+        return cls(tuple(position.tolist()), tuple(lookat.tolist()), (0.0, 1.0, 0.0), fov_deg)
+
+    def basis(self):
+        """(right, up, forward) unit vectors of the view."""
+        pos, at = np.asarray(self.position, float), np.asarray(self.lookat, float)
+        f = at - pos
+        f /= np.linalg.norm(f)
+        r = np.cross(f, np.asarray(self.up, float))
+        r /= np.linalg.norm(r)
+        return r, np.cross(r, f), f
+
+    def project(self, points, size) -> np.ndarray:
+        """Pixel coordinates (x right, y down from the top-left corner, (N, 2)) of world points seen
+        in an image of size (W, H). Points behind the camera give NaN."""
+        w, h = size
+        r, u, f = self.basis()
+        d = np.asarray(points, dtype=np.float64).reshape(-1, 3) - np.asarray(self.position, float)
+        x, y, z = d @ r, d @ u, d @ f
+        t = math.tan(math.radians(self.fov_deg) / 2)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            nx = np.where(z > 0, x / (z * t * (w / h)), np.nan)
+            ny = np.where(z > 0, y / (z * t), np.nan)
+        return np.stack([(nx + 1) * 0.5 * w, (1 - ny) * 0.5 * h], axis=1)
+
+    def apply(self, ti_camera):
+        """Set a `ti.ui.Camera` to this view."""
+        ti_camera.position(*map(float, self.position))
+        ti_camera.lookat(*map(float, self.lookat))
+        ti_camera.up(*map(float, self.up))
+        ti_camera.fov(float(self.fov_deg))
+        return ti_camera
+
+
+# --- colours ----------------------------------------------------------------------------------
+def _hash01(i: np.ndarray) -> np.ndarray:
+    """A 32-bit integer hash (lowbias32) of each index, as a float in [0, 1)."""
+    x = np.asarray(i, dtype=np.uint64) & np.uint64(0xFFFFFFFF)
+    x ^= x >> np.uint64(16)
+    x = (x * np.uint64(0x7FEB352D)) & np.uint64(0xFFFFFFFF)
+    x ^= x >> np.uint64(15)
+    x = (x * np.uint64(0x846CA68B)) & np.uint64(0xFFFFFFFF)
+    x ^= x >> np.uint64(16)
+    return (x.astype(np.float64) / 2.0 ** 32).astype(np.float32)
+
+
+def material_colours(n: int) -> np.ndarray:
+    """Stone grey, each cell's brightness varied by +-12 % from a hash of its index (and a faint
+    warm/cool tint from a second hash), so neighbouring cells on a flat face stay distinguishable."""
+    idx = np.arange(n)
+    shade = 0.88 + 0.24 * _hash01(idx)
+    tint = (_hash01(idx + 0x9E3779B9) - 0.5) * 0.04
+    c = STONE[None, :] * shade[:, None] + np.stack([tint, 0.0 * tint, -tint], axis=1)
+    return np.clip(c, 0.0, 1.0).astype(np.float32)
+
+
+def cell_shade(n: int, amount: float = 0.08) -> np.ndarray:
+    """(N,) brightness factors 1 +- amount from a hash of the element index: multiplied into a
+    mode's colours (the viewers do, by default) so cells of one colour stay distinguishable."""
+    return (1.0 - amount + 2.0 * amount * _hash01(np.arange(n) + 0x632BE5AB)).astype(np.float32)
+
+
+def fragment_palette(ids) -> np.ndarray:
+    """Colour of each fragment id: 0 (the largest) stone grey, the others hues spaced by the golden
+    ratio, so a fragment's colour depends only on its id (not on how many fragments there are)."""
+    ids = np.asarray(ids, dtype=np.int64)
+    hue = np.mod(0.13 + ids * 0.6180339887498949, 1.0)
+    out = np.array([colorsys.hsv_to_rgb(h, 0.65, 0.95) for h in hue], dtype=np.float32).reshape(-1, 3)
+    out[ids == 0] = FRAGMENT_MAIN
+    return out
+
+
+def fragment_colours(fragment_id) -> np.ndarray:
+    return fragment_palette(fragment_id)
+
+
+def ramp(t) -> np.ndarray:
+    """The level/strength colour ramp at t in [0, 1] (0: hard/strong, 1: brittle/weak)."""
+    t = np.clip(np.asarray(t, dtype=np.float64), 0.0, 1.0) * (len(_RAMP) - 1)
+    k = np.minimum(t.astype(np.int64), len(_RAMP) - 2)
+    f = (t - k)[..., None]
+    return ((1 - f) * _RAMP[k] + f * _RAMP[k + 1]).astype(np.float32)
+
+
+def per_element_mean(n: int, bond_pairs: np.ndarray, values: np.ndarray):
+    """(mean of a per-bond value over each element's bonds, number of bonds) per element."""
+    pairs = np.asarray(bond_pairs, dtype=np.int64).reshape(-1, 2)
+    v = np.asarray(values, dtype=np.float64)
+    count = np.bincount(pairs.ravel(), minlength=n).astype(np.float64)
+    total = np.bincount(pairs[:, 0], weights=v, minlength=n) + np.bincount(pairs[:, 1], weights=v, minlength=n)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(count > 0, total / np.maximum(count, 1), np.nan), count
+
+
+def level_colours(n: int, bond_pairs, bond_level, top_level: int | None = None) -> np.ndarray:
+    """Mean hierarchy level of each element's bonds over the top level, on the ramp (level 0, the
+    strongest: dark blue; the top level: yellow); elements without bonds grey."""
+    mean, count = per_element_mean(n, bond_pairs, bond_level)
+    top = int(top_level) if top_level is not None else (int(np.max(bond_level)) if len(bond_level) else 0)
+    out = ramp(np.nan_to_num(mean) / top if top > 0 else np.zeros(n))
+    out[count == 0] = NO_BONDS
+    return out
+
+
+def strength_colours(n: int, bond_pairs, bond_strength, p_range=None) -> np.ndarray:
+    """Mean log10 p_i of each element's bonds on the ramp, the strongest p (p_range[1]) dark blue,
+    the weakest (p_range[0]) yellow; elements without bonds grey."""
+    p = np.maximum(np.asarray(bond_strength, dtype=np.float64), 1e-30)
+    mean, count = per_element_mean(n, bond_pairs, np.log10(p))
+    lo, hi = (np.log10(p_range[0]), np.log10(p_range[1])) if p_range else (
+        (np.log10(p.min()), np.log10(p.max())) if len(p) else (0.0, 0.0))
+    t = (hi - np.nan_to_num(mean, nan=hi)) / (hi - lo) if hi > lo else np.zeros(n)
+    out = ramp(t)
+    out[count == 0] = NO_BONDS
+    return out
+
+
+def element_colours(sim, mode: str = "material") -> np.ndarray:
+    """(N, 3) float32 RGB in [0, 1], one per element, for a colour mode of COLOR_MODES:
+
+    - material: stone grey with a per-cell shade from a hash of the element index;
+    - fragment: fragment id (connected components through intact bonds, `sim.fragments`) -> palette;
+    - level: mean hierarchy level of the element's bonds (`state.bond_level`), 0 .. top level;
+    - strength: mean log10 p_i of the element's bonds (`state.bond_strength`), between the weakest
+      and strongest of p_H, p_0 and the current strengths.
+    Reads the current bond table from the Taichi state (a few small copies)."""
+    md, st = sim.model, sim.state
+    n, m = md.n_elements, md.n_bonds
+    if mode == "material":
+        return material_colours(n)
+    if mode == "fragment":
+        from sim.fragments import fragment_ids
+        intact = st.bond_intact.to_numpy()[:m].astype(bool) if m else np.zeros(0, bool)
+        return fragment_colours(fragment_ids(n, md.bond_pairs, intact))
+    if mode == "level":
+        level = st.bond_level.to_numpy()[:m] if m else np.zeros(0)
+        grouping = getattr(sim, "grouping", None)
+        top = getattr(grouping, "top_level", None)
+        return level_colours(n, md.bond_pairs, level, top if top else None)
+    if mode == "strength":
+        p = st.bond_strength.to_numpy()[:m] if m else np.zeros(0)
+        fr = sim.scene.fracture
+        lo = min([fr.pH, fr.p0] + ([float(p.min())] if m else []))
+        hi = max([fr.pH, fr.p0] + ([float(p.max())] if m else []))
+        return strength_colours(n, md.bond_pairs, p, (lo, hi))
+    raise ValueError(f"colour mode {mode!r} is not one of {', '.join(COLOR_MODES)}")
+
+
+# --- the cell mesh ----------------------------------------------------------------------------
+def cell_triangle_normals(cells) -> np.ndarray:
+    """Unit outward normal of every cell triangle in the body frame, (T, 3) float64."""
+    v, t = cells.vertices, cells.triangles
+    n = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
+    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+
+
+@ti.data_oriented
+class CellMesh:
+    """The Voronoi cells of all elements as one flat-shaded triangle buffer.
+
+    Static fields (from `model.cells`, uploaded once): `body_vertices` (V, 3) relative to the owning
+    element's centre, `vertex_owner` (V,) element index, `triangles` (T, 3) indices into the global
+    vertices (counter-clockwise seen from outside), `body_normals` (T, 3), `colours` (N, 3).
+    Per-frame output of `update` (f32, 3 corners per triangle, corner 3 t + k is `triangles[t][k]`):
+    `vertices`, `normals`, `corner_colours`, all (3 T, 3), ready for `scene.mesh(vertices,
+    normals=normals, per_vertex_color=corner_colours)` with no index buffer.
+
+    inflate_m pushes every face plane of every cell this far outwards (`inflated_vertices`).
+    Neighbouring
+    cells own separate copies of their shared vertices, which after moving (settling, f32 round-off)
+    no longer coincide exactly, and the rasteriser then leaves single-pixel pinholes where three
+    cells meet; a fraction of a millimetre of overlap closes them (the viewer uses 0.2 mm).
+    """
+
+    def __init__(self, cells, inflate_m: float = 0.0):
+        if cells is None:
+            raise ValueError("the model has no Voronoi cells: build it with with_cells=True "
+                             "(Simulation.from_scene(scene, with_cells=True)); only wall scenes have cells")
+        n, nv, nt = cells.n_cells, len(cells.vertices), len(cells.triangles)
+        self.n_elements, self.n_vertices, self.n_triangles = n, nv, nt
+        owner = np.repeat(np.arange(n, dtype=np.int32), np.diff(cells.vertex_offset))
+        self.body_vertices = ti.Vector.field(3, ti.f32, nv)
+        self.vertex_owner = ti.field(ti.i32, nv)
+        self.triangles = ti.Vector.field(3, ti.i32, nt)
+        self.body_normals = ti.Vector.field(3, ti.f32, nt)
+        self.colours = ti.Vector.field(3, ti.f32, n)
+        self.vertices = ti.Vector.field(3, ti.f32, 3 * nt)
+        self.normals = ti.Vector.field(3, ti.f32, 3 * nt)
+        self.corner_colours = ti.Vector.field(3, ti.f32, 3 * nt)
+        self.body_vertices.from_numpy(inflated_vertices(cells, inflate_m).astype(np.float32))
+        self.vertex_owner.from_numpy(owner)
+        self.triangles.from_numpy(cells.triangles.astype(np.int32))
+        self.body_normals.from_numpy(cell_triangle_normals(cells).astype(np.float32))
+        self.set_colours(material_colours(n))
+
+    def set_colours(self, colours):
+        c = np.asarray(colours, dtype=np.float32)
+        if c.shape != (self.n_elements, 3):
+            raise ValueError(f"colours must have shape ({self.n_elements}, 3), got {c.shape}")
+        self.colours.from_numpy(np.ascontiguousarray(c))
+
+    def update(self, state, colours=None):
+        """Write the world-space corners, normals and colours from `state.elem_pos` and
+        `state.elem_quat` (any float precision); `colours` (N, 3) replaces the element colours."""
+        if colours is not None:
+            self.set_colours(colours)
+        self._update(state.elem_pos, state.elem_quat)
+
+    @ti.kernel
+    def _update(self, pos: ti.template(), quat: ti.template()):
+        for t in self.triangles:
+            tri = self.triangles[t]
+            e = self.vertex_owner[tri[0]]
+            q = quat[e]
+            p = pos[e]
+            nrm = ti.cast(quat_rotate(q, self.body_normals[t]), ti.f32)
+            col = self.colours[e]
+            for k in ti.static(range(3)):
+                self.vertices[3 * t + k] = ti.cast(p + quat_rotate(q, self.body_vertices[tri[k]]), ti.f32)
+                self.normals[3 * t + k] = nrm
+                self.corner_colours[3 * t + k] = col
+
+
+def inflated_vertices(cells, inflate_m: float) -> np.ndarray:
+    """Body-frame cell vertices with every face plane pushed `inflate_m` outwards (0: unchanged).
+
+    Each vertex moves by the d with n . d = inflate_m for the planes of the triangles around it
+    (least squares, exact at the usual vertex of three planes, the box faces weighted most; the
+    part off the box faces capped at 4 x inflate_m near slivers). Faces on a box face therefore stay coplanar across cells (no visible steps), and
+    neighbouring cells overlap by 2 x inflate_m inside the wall."""
+    v = np.asarray(cells.vertices, dtype=np.float64)
+    if inflate_m == 0.0:
+        return v
+    n = cell_triangle_normals(cells)
+    corner_v = cells.triangles.reshape(-1)
+    corner_n = np.repeat(n, 3, axis=0)
+    # axis-aligned planes (the box faces) weigh most, so vertices where more than three planes
+    # meet still keep the wall's outer faces flat
+    w = np.where(np.abs(corner_n).max(axis=1) > 1.0 - 1e-9, 1e3, 1.0)
+    m = np.zeros((len(v), 3, 3))
+    b = np.zeros((len(v), 3))
+    np.add.at(m, corner_v, w[:, None, None] * corner_n[:, :, None] * corner_n[:, None, :])
+    np.add.at(b, corner_v, (w * inflate_m)[:, None] * corner_n)
+    d = np.linalg.solve(m + 1e-9 * np.eye(3), b[:, :, None])[:, :, 0]
+    # the exact move off the box faces a vertex lies on (axis directions), and the rest, capped
+    axis_n = np.where(np.abs(corner_n) > 1.0 - 1e-9, corner_n, 0.0)
+    on_box = np.zeros((len(v), 3))
+    np.add.at(on_box, corner_v, axis_n)
+    d_box = inflate_m * np.sign(np.round(on_box, 6))
+    rest = d - d_box
+    length = np.linalg.norm(rest, axis=1, keepdims=True)
+    return v + d_box + rest * np.minimum(1.0, 4.0 * inflate_m / np.maximum(length, 1e-300))
+
+
+def quat_to_matrix(q) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) of unit quaternions (..., 4) in (w, x, y, z) order."""
+    q = np.asarray(q, dtype=np.float64)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+    ], -2)
