@@ -14,8 +14,6 @@ GGUI uses) that can also project points to pixels.
 Everything here that makes Taichi fields needs Taichi initialised first (a `Simulation` does it).
 Drawing them is `app/viewers.py`.
 """
-
-
 import colorsys
 import math
 from dataclasses import dataclass
@@ -125,11 +123,11 @@ def cell_shade(n: int, amount: float = 0.08) -> np.ndarray:
 def fragment_palette(ids) -> np.ndarray:
     """Colour of each fragment id: 0 (the largest) stone grey, the others hues spaced by the golden
     ratio, so a fragment's colour depends only on its id (not on how many fragments there are)."""
-    ids = np.asarray(ids, dtype=np.int64)
-    hue = np.mod(0.13 + ids * 0.6180339887498949, 1.0)
-    out = np.array([colorsys.hsv_to_rgb(h, 0.65, 0.95) for h in hue], dtype=np.float32).reshape(-1, 3)
-    out[ids == 0] = FRAGMENT_MAIN
-    return out
+    uniq, inverse = np.unique(np.asarray(ids, dtype=np.int64).reshape(-1), return_inverse=True)
+    hue = np.mod(0.13 + uniq * 0.6180339887498949, 1.0)
+    table = np.array([colorsys.hsv_to_rgb(h, 0.65, 0.95) for h in hue], dtype=np.float32).reshape(-1, 3)
+    table[uniq == 0] = FRAGMENT_MAIN
+    return table[inverse]
 
 
 def fragment_colours(fragment_id) -> np.ndarray:
@@ -182,7 +180,8 @@ def element_colours(sim, mode: str = "material") -> np.ndarray:
 
     - material: stone grey with a per-cell shade from a hash of the element index;
     - fragment: fragment id (connected components through intact bonds, `sim.fragments`) -> palette;
-    - level: mean hierarchy level of the element's bonds (`state.bond_level`), 0 .. top level;
+    - level: mean hierarchy level of the element's bonds (`state.bond_level`) over the top level
+      (the grouping's H, or the highest level present if higher);
     - strength: mean log10 p_i of the element's bonds (`state.bond_strength`), between the weakest
       and strongest of p_H, p_0 and the current strengths.
     Reads the current bond table from the Taichi state (a few small copies)."""
@@ -196,9 +195,8 @@ def element_colours(sim, mode: str = "material") -> np.ndarray:
         return fragment_colours(fragment_ids(n, md.bond_pairs, intact))
     if mode == "level":
         level = st.bond_level.to_numpy()[:m] if m else np.zeros(0)
-        grouping = getattr(sim, "grouping", None)
-        top = getattr(grouping, "top_level", None)
-        return level_colours(n, md.bond_pairs, level, top if top else None)
+        top = int(getattr(getattr(sim, "grouping", None), "top_level", 0) or 0)
+        return level_colours(n, md.bond_pairs, level, max([top] + ([int(level.max())] if m else [])))
     if mode == "strength":
         p = st.bond_strength.to_numpy()[:m] if m else np.zeros(0)
         fr = sim.scene.fracture
@@ -228,10 +226,14 @@ class CellMesh:
     normals=normals, per_vertex_color=corner_colours)` with no index buffer.
 
     inflate_m pushes every face plane of every cell this far outwards (`inflated_vertices`).
-    Neighbouring
-    cells own separate copies of their shared vertices, which after moving (settling, f32 round-off)
-    no longer coincide exactly, and the rasteriser then leaves single-pixel pinholes where three
-    cells meet; a fraction of a millimetre of overlap closes them (the viewer uses 0.2 mm).
+    Neighbouring cells own separate copies of their shared vertices, which after moving (settling,
+    f32 round-off) no longer coincide exactly, and the rasteriser then leaves single-pixel pinholes
+    where three cells meet. Overlapping the cells by a fraction of a millimetre closes those holes,
+    but a cell's side face still meets its neighbour's front face in the wall's front plane, where
+    the depth test picks either by round-off: so the triangles lying on the wall box's faces
+    (axis-aligned normals; `lift` > 0) are also lifted inflate_m off their cell along their
+    normal, a skin just in front of the side faces. The viewer uses 0.2 mm (an eighth of a pixel
+    for the default wall at 1280 x 720); 0 draws the exact cells.
     """
 
     def __init__(self, cells, inflate_m: float = 0.0):
@@ -249,10 +251,14 @@ class CellMesh:
         self.vertices = ti.Vector.field(3, ti.f32, 3 * nt)
         self.normals = ti.Vector.field(3, ti.f32, 3 * nt)
         self.corner_colours = ti.Vector.field(3, ti.f32, 3 * nt)
+        normals = cell_triangle_normals(cells)
+        on_box = np.abs(normals).max(axis=1) > 1.0 - 1e-9  # faces on the wall box's faces
+        self.lift = ti.field(ti.f32, nt)
         self.body_vertices.from_numpy(inflated_vertices(cells, inflate_m).astype(np.float32))
         self.vertex_owner.from_numpy(owner)
         self.triangles.from_numpy(cells.triangles.astype(np.int32))
-        self.body_normals.from_numpy(cell_triangle_normals(cells).astype(np.float32))
+        self.body_normals.from_numpy(normals.astype(np.float32))
+        self.lift.from_numpy(np.where(on_box, inflate_m, 0.0).astype(np.float32))
         self.set_colours(material_colours(n))
 
     def set_colours(self, colours):
@@ -277,8 +283,9 @@ class CellMesh:
             p = pos[e]
             nrm = ti.cast(quat_rotate(q, self.body_normals[t]), ti.f32)
             col = self.colours[e]
+            lift = nrm * self.lift[t]
             for k in ti.static(range(3)):
-                self.vertices[3 * t + k] = ti.cast(p + quat_rotate(q, self.body_vertices[tri[k]]), ti.f32)
+                self.vertices[3 * t + k] = ti.cast(p + quat_rotate(q, self.body_vertices[tri[k]]), ti.f32) + lift
                 self.normals[3 * t + k] = nrm
                 self.corner_colours[3 * t + k] = col
 
@@ -288,8 +295,9 @@ def inflated_vertices(cells, inflate_m: float) -> np.ndarray:
 
     Each vertex moves by the d with n . d = inflate_m for the planes of the triangles around it
     (least squares, exact at the usual vertex of three planes, the box faces weighted most; the
-    part off the box faces capped at 4 x inflate_m near slivers). Faces on a box face therefore stay coplanar across cells (no visible steps), and
-    neighbouring cells overlap by 2 x inflate_m inside the wall."""
+    part off the box faces capped at 4 x inflate_m near slivers). Faces on a box face therefore
+    stay coplanar across cells (no visible steps), and neighbouring cells overlap by
+    2 x inflate_m inside the wall."""
     v = np.asarray(cells.vertices, dtype=np.float64)
     if inflate_m == 0.0:
         return v

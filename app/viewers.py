@@ -222,8 +222,7 @@ class OffscreenViewer:
         t0 = time.perf_counter()
         buf = self._window.get_image_buffer_as_numpy()  # (W, H, 4) float in [0, 1], origin bottom left
         t1 = time.perf_counter()
-        img = np.ascontiguousarray(np.swapaxes(buf[:, ::-1, :3], 0, 1))
-        img = (img * 255.0 + 0.5).astype(np.uint8)
+        img = np.ascontiguousarray((buf[:, ::-1, :3] * 255.0 + 0.5).astype(np.uint8).transpose(1, 0, 2))
         self.timings.update(render_readback=t1 - t0, convert=time.perf_counter() - t1)
         self._drawn = False
         return img

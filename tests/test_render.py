@@ -1,0 +1,247 @@
+"""Rendering: cell meshes (closed, convex, moved with their elements), colour modes, the camera and
+an offscreen GGUI render of a small wall.
+
+The Taichi tests take conftest's `arch` fixture (cpu, and vulkan where available). The offscreen
+render also needs GGUI to open a hidden window (a Vulkan driver, e.g. Debian's lavapipe); it is
+skipped when that fails, unless SHATTERBOX_REQUIRE_VULKAN=1, where it fails instead.
+"""
+import os
+
+import numpy as np
+import pytest
+
+from sim import BondSpec, ElementsSpec, FloorSpec, Scene, WallSpec, build_model
+
+from app.render import (FRAGMENT_MAIN, NO_BONDS, STONE, Camera, CellMesh, cell_triangle_normals, element_colours,
+                        fragment_palette, inflated_vertices, quat_to_matrix, ramp)
+from app.viewers import BACKGROUND, NullViewer, OffscreenViewer, offscreen_available
+
+from conftest import precision_for
+
+SMALL_WALL = Scene(wall=WallSpec(size_m=(0.4, 0.4, 0.08), elements=200, settle_s=0.0))
+
+
+@pytest.fixture(scope="module")
+def wall_model():
+    return build_model(SMALL_WALL, with_cells=True)
+
+
+@pytest.fixture(scope="module")
+def wall_sim(arch, wall_model):
+    from sim.simulation import Simulation
+    return Simulation(wall_model, arch=arch, precision=precision_for(arch))
+
+
+_GGUI = None
+
+
+def require_offscreen():
+    global _GGUI
+    if _GGUI is None:
+        _GGUI = offscreen_available()
+    ok, reason = _GGUI
+    if not ok:
+        if os.environ.get("SHATTERBOX_REQUIRE_VULKAN") == "1":
+            pytest.fail(f"GGUI offscreen rendering is not available: {reason}")
+        pytest.skip(reason)
+
+
+# --- geometry (numpy only) --------------------------------------------------------------------
+def test_cell_meshes_are_closed_and_convex(wall_model):
+    cells = wall_model.cells
+    assert cells.n_cells == wall_model.n_elements
+    scale = float(np.max(wall_model.box_hi - wall_model.box_lo))
+    for i in range(cells.n_cells):
+        v, t = cells.cell(i)
+        # closed and consistently oriented: every directed edge once, its reverse once
+        directed = np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]])
+        keys = directed[:, 0] * len(v) + directed[:, 1]
+        rev = directed[:, 1] * len(v) + directed[:, 0]
+        assert len(np.unique(keys)) == len(keys), f"cell {i}: an edge is used twice in one direction"
+        assert set(keys.tolist()) == set(rev.tolist()), f"cell {i}: an edge has only one triangle"
+        assert len(v) - len(keys) // 2 + len(t) == 2, f"cell {i}: not a sphere (Euler characteristic)"
+        # convex with outward normals: every vertex on the inner side of every face plane
+        a = v[t[:, 0]]
+        n = np.cross(v[t[:, 1]] - a, v[t[:, 2]] - a)
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        side = np.einsum("tk,tvk->tv", n, v[None, :, :] - a[:, None, :])
+        assert side.max() <= 1e-9 * scale, f"cell {i}: not convex ({side.max():.3g} m outside a face)"
+        assert np.all(np.einsum("tk,tk->t", n, a - v.mean(axis=0)) > 0), f"cell {i}: a face points inwards"
+
+
+def test_inflated_cells_keep_the_wall_faces_flat(wall_model):
+    cells, d = wall_model.cells, 2e-4
+    v1 = inflated_vertices(cells, d)
+    n = cell_triangle_normals(cells)
+    corner = cells.triangles.reshape(-1)
+    offset = np.einsum("ck,ck->c", np.repeat(n, 3, axis=0), (v1 - cells.vertices)[corner])
+    on_box = np.repeat(np.abs(n).max(axis=1) > 1 - 1e-9, 3)
+    np.testing.assert_allclose(offset[on_box], d, atol=1e-12)  # the wall's outer faces move out by exactly d
+    assert np.median(offset[~on_box]) == pytest.approx(d)       # inner faces too, nearly everywhere
+    assert np.linalg.norm(v1 - cells.vertices, axis=1).max() <= 4.0 * np.sqrt(2.0) * d + 1e-12
+    np.testing.assert_array_equal(inflated_vertices(cells, 0.0), cells.vertices)
+
+
+def test_camera_projects_like_ggui():
+    pytest.importorskip("taichi")
+    from taichi._lib import core as ti_core
+    if not ti_core.GGUI_AVAILABLE:
+        pytest.skip("this Taichi build has no GGUI")
+    import taichi as ti
+    cam = Camera.framing((-0.5, 0.0, -0.04), (0.5, 1.0, 0.04), aspect=16 / 9)
+    tc = cam.apply(ti.ui.Camera())
+    view, proj = np.array(tc.get_view_matrix()), np.array(tc.get_projection_matrix(16 / 9))
+    pts = np.random.default_rng(0).uniform([-0.6, -0.1, -0.3], [0.6, 1.1, 0.3], (20, 3))
+    clip = np.hstack([pts, np.ones((20, 1))]) @ view @ proj  # GGUI's matrices are row-major, row vectors
+    ndc = clip[:, :2] / clip[:, 3:4]
+    px = cam.project(pts, (1280, 720))
+    np.testing.assert_allclose(px[:, 0] / 1280 * 2 - 1, ndc[:, 0], atol=1e-5)
+    np.testing.assert_allclose(1 - px[:, 1] / 720 * 2, ndc[:, 1], atol=1e-5)
+    # the default camera is the framing of the default wall
+    np.testing.assert_allclose(Camera().position, cam.position, atol=2e-3)
+    np.testing.assert_allclose(Camera().lookat, cam.lookat, atol=2e-3)
+
+
+def test_null_viewer_draws_nothing():
+    v = NullViewer()
+    v.begin()
+    v.draw(None)
+    assert v.frame() is None
+    v.close()
+
+
+# --- Taichi: the cell mesh kernel and colours -------------------------------------------------
+def test_update_moves_and_rotates_every_cell(wall_sim):
+    sim, cells = wall_sim, wall_sim.model.cells
+    st = sim.state
+    mesh = CellMesh(cells)  # inflate_m = 0: the exact cells
+    pos, quat = st.elem_pos.to_numpy(), st.elem_quat.to_numpy()
+    rng = np.random.default_rng(3)
+    some = np.array([0, 7, 42, cells.n_cells - 1])
+    q = rng.normal(size=(len(some), 4))
+    quat[some] = q / np.linalg.norm(q, axis=1, keepdims=True)
+    quat[5] = [np.cos(np.pi / 4), 0.0, 0.0, np.sin(np.pi / 4)]  # 90 degrees about z
+    pos[some] += rng.uniform(-0.2, 0.2, (len(some), 3))
+    st.elem_quat.from_numpy(quat.astype(st._np_float))
+    st.elem_pos.from_numpy(pos.astype(st._np_float))
+    colours = rng.uniform(size=(cells.n_cells, 3)).astype(np.float32)
+    mesh.update(st, colours)
+
+    tri = cells.triangles
+    owner = np.repeat(np.arange(cells.n_cells), np.diff(cells.vertex_offset))[tri[:, 0]]
+    rot = quat_to_matrix(quat[owner])
+    want = pos[owner][:, None, :] + np.einsum("tij,tkj->tki", rot, cells.vertices[tri])
+    got = mesh.vertices.to_numpy().reshape(-1, 3, 3)
+    np.testing.assert_allclose(got, want, atol=2e-6)
+    normals = mesh.normals.to_numpy().reshape(-1, 3, 3)
+    want_n = np.einsum("tij,tj->ti", rot, cell_triangle_normals(cells))
+    np.testing.assert_allclose(normals, np.repeat(want_n[:, None, :], 3, axis=1), atol=1e-5)
+    np.testing.assert_allclose(mesh.corner_colours.to_numpy().reshape(-1, 3, 3),
+                               np.repeat(colours[owner][:, None, :], 3, axis=1))
+    # element 5, turned 90 degrees about z: body x goes to world y
+    v5, _ = cells.cell(5)
+    t5 = np.flatnonzero(owner == 5)
+    k = tri[t5[0], 0] - cells.vertex_offset[5]
+    np.testing.assert_allclose(got[t5[0], 0], pos[5] + [-v5[k, 1], v5[k, 0], v5[k, 2]], atol=2e-6)
+    sim.reset()
+
+
+@pytest.fixture(scope="module")
+def row_sim(arch):
+    """Five elements in a row, bonds 0-1, 1-2, 2-3 (element 4 has none)."""
+    from sim.simulation import Simulation
+    scene = Scene(elements=ElementsSpec(positions_m=[[0.04 * i, 0.5, 0.0] for i in range(5)]),
+                  bonds=BondSpec(pairs=[[0, 1], [1, 2], [2, 3]]), floor=FloorSpec(enabled=False))
+    return Simulation(build_model(scene), arch=arch, precision=precision_for(arch))
+
+
+def test_colour_modes_for_a_hand_made_split(row_sim):
+    sim = row_sim
+    sim.state.bond_intact[1] = 0  # split {0, 1} | {2, 3}; {4} is alone
+    frag = element_colours(sim, "fragment")
+    assert frag.shape == (5, 3) and frag.dtype == np.float32
+    # fragments by size, ties by first element: {0, 1} -> 0, {2, 3} -> 1, {4} -> 2
+    np.testing.assert_array_equal(frag[0], FRAGMENT_MAIN)
+    np.testing.assert_array_equal(frag[1], frag[0])
+    np.testing.assert_array_equal(frag[2], fragment_palette([1])[0])
+    np.testing.assert_array_equal(frag[3], frag[2])
+    np.testing.assert_array_equal(frag[4], fragment_palette([2])[0])
+    assert np.abs(frag[2] - frag[0]).max() > 0.1 and np.abs(frag[4] - frag[2]).max() > 0.1
+
+    sim.state.set_strengths(np.array([1.0, 0.1, 0.01]), np.array([0, 1, 2]))
+    level = element_colours(sim, "level")  # mean levels 0, 0.5, 1.5, 2 over the top level 2
+    np.testing.assert_allclose(level[:4], ramp([0.0, 0.25, 0.75, 1.0]), atol=1e-6)
+    np.testing.assert_array_equal(level[4], NO_BONDS)
+    strength = element_colours(sim, "strength")  # mean log10 p 0, -0.5, -1.5, -2 between pH = 1e-3 and p0 = 1
+    np.testing.assert_allclose(strength[:4], ramp([0.0, 1 / 6, 0.5, 2 / 3]), atol=1e-6)
+    np.testing.assert_array_equal(strength[4], NO_BONDS)
+
+    stone = element_colours(sim, "material")
+    np.testing.assert_array_equal(stone, element_colours(sim, "material"))  # a hash, not random
+    assert np.all(np.abs(stone / STONE - 1) < 0.2) and len(np.unique(stone[:, 0])) == 5
+    with pytest.raises(ValueError, match="colour mode"):
+        element_colours(sim, "rainbow")
+    with pytest.raises(ValueError, match="with_cells=True"):
+        CellMesh(sim.model.cells)  # explicit elements have no cells
+    sim.reset()
+
+
+# --- the offscreen render ---------------------------------------------------------------------
+def _background_mask(img, background=BACKGROUND):
+    bg = np.round(np.asarray(background) * 255).astype(int)
+    return np.all(np.abs(img.astype(int) - bg) <= 2, axis=-1)
+
+
+def _wall_rects(cam, lo, hi, size):
+    """(inner rectangle of the projected front face, bounding box of the projected box) in pixels,
+    each (x0, y0, x1, y1)."""
+    front = cam.project([[x, y, hi[2]] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])], size)
+    xl, xr = front[front[:, 0] < size[0] / 2, 0], front[front[:, 0] >= size[0] / 2, 0]
+    yt, yb = front[front[:, 1] < size[1] / 2, 1], front[front[:, 1] >= size[1] / 2, 1]
+    inner = (xl.max(), yt.max(), xr.min(), yb.min())
+    allc = cam.project([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])], size)
+    return inner, (*allc.min(axis=0), *allc.max(axis=0))
+
+
+def _check_wall_coverage(img, cam, lo, hi, margin=2):
+    h, w = img.shape[:2]
+    bgm = _background_mask(img)
+    (ix0, iy0, ix1, iy1), (ox0, oy0, ox1, oy1) = _wall_rects(cam, lo, hi, (w, h))
+    inner = bgm[int(np.ceil(iy0)) + margin:int(iy1) - margin, int(np.ceil(ix0)) + margin:int(ix1) - margin]
+    assert inner.size > 0.1 * w * h, "the wall should fill a good part of the view"
+    assert 1.0 - inner.mean() >= 0.995, f"only {1 - inner.mean():.3f} of the wall's front face is drawn"
+    outside = np.ones_like(bgm)
+    outside[max(int(oy0) - margin, 0):int(np.ceil(oy1)) + margin, max(int(ox0) - margin, 0):int(np.ceil(ox1)) + margin] = False
+    assert bgm[outside].mean() >= 0.999, f"{1 - bgm[outside].mean():.4f} of the pixels outside the wall are drawn"
+
+
+def test_offscreen_render_shows_the_wall_where_the_camera_puts_it(wall_sim):
+    require_offscreen()
+    sim, md = wall_sim, wall_sim.model
+    size = (320, 180)
+    viewer = OffscreenViewer(size=size, floor=False)
+    try:
+        img = viewer.render(sim)
+        assert img.shape == (180, 320, 3) and img.dtype == np.uint8
+        cam = viewer.camera
+        _check_wall_coverage(img, cam, md.box_lo, md.box_hi)
+        # wall pixels are lit stone, not flat: several distinct shades
+        (ix0, iy0, ix1, iy1), _ = _wall_rects(cam, md.box_lo, md.box_hi, size)
+        patch = img[int(iy0) + 2:int(iy1) - 2, int(ix0) + 2:int(ix1) - 2].reshape(-1, 3)
+        assert len(np.unique(patch, axis=0)) > 50 and 60 < patch.mean() < 230
+
+        # the next frame shows the moved state (no stale frame): shift the wall by 6 cm in x
+        shift = np.array([0.06, 0.0, 0.0])
+        sim.state.elem_pos.from_numpy((sim.state.elem_pos.to_numpy() + shift).astype(sim.state._np_float))
+        img2 = viewer.render(sim)
+        _check_wall_coverage(img2, cam, md.box_lo + shift, md.box_hi + shift)
+
+        # the floor fills the bottom of the view; fragment colours of an intact wall: all grey
+        viewer.close()
+        viewer = OffscreenViewer(size=size, color_mode="fragment", camera=cam)
+        img3 = viewer.render(sim)
+        assert not _background_mask(img3)[-3:, :].any()
+        assert _background_mask(img3).mean() < _background_mask(img2).mean()
+    finally:
+        viewer.close()
+        sim.reset()
