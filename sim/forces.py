@@ -21,6 +21,17 @@ def same_cell(a, b):
 
 
 @ti.func
+def coulomb_cap(ft, fn, mu):
+    """Limit a tangential force to mu x |normal force| (Coulomb friction), keeping its direction."""
+    out = ft
+    cap = mu * ti.abs(fn)
+    ft_norm = ft.norm()
+    if ft_norm > cap:
+        out = ft * (cap / ft_norm)
+    return out
+
+
+@ti.func
 def sphere_contact(xi, vi, wi, ri, xj, vj, wj, rj, k_n, eta_n, eta_t, mu):
     """Force and torque on sphere i from sphere j when they overlap.
 
@@ -42,11 +53,7 @@ def sphere_contact(xi, vi, wi, ri, xj, vj, wj, rj, k_n, eta_n, eta_t, mu):
         vn = rel.dot(n)
         fn = -k_n * overlap + eta_n * vn  # along n: negative pushes i away from j
         vt = rel - vn * n
-        ft = eta_t * vt
-        cap = mu * ti.abs(fn)
-        ft_norm = ft.norm()
-        if ft_norm > cap:
-            ft *= cap / ft_norm
+        ft = coulomb_cap(eta_t * vt, fn, mu)
         force = fn * n + ft
         torque = arm_i.cross(ft)
     return force, torque
@@ -65,11 +72,7 @@ def floor_contact(x, v, w, r, floor_y, k_n, eta_n, eta_t, mu):
         vn = vc.dot(n)
         fn = k_n * overlap - eta_n * vn
         vt = vc - vn * n
-        ft = -eta_t * vt
-        cap = mu * ti.abs(fn)
-        ft_norm = ft.norm()
-        if ft_norm > cap:
-            ft *= cap / ft_norm
+        ft = coulomb_cap(-eta_t * vt, fn, mu)
         force = fn * n + ft
         torque = arm.cross(ft)
     return force, torque
