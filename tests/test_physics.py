@@ -232,3 +232,26 @@ def test_ball_rests_on_the_floor_at_static_equilibrium(arch):
     assert snap["ball_active"][0]
     assert snap["ball_pos"][0, 1] == pytest.approx(expected, abs=tol(arch, 1e-6, 1e-5))
     assert abs(snap["ball_vel"][0, 1]) < 1e-3
+
+
+def test_sliding_sphere_rolls_at_five_sevenths(arch):
+    """Coulomb friction on the floor: a sphere launched sliding ends rolling at 5/7 of its speed,
+    after 2 v0 / (7 mu g), whatever mu is (solid sphere, I = 2/5 m r^2)."""
+    scene = load_scene(SCENES / "falling_sphere.toml")
+    scene.floor.enabled = True
+    scene.floor.damping_tangential_n_s_m = 1000.0  # far above mu |F_n| / v: always capped while sliding
+    scene.floor.damping_normal_n_s_m = 50.0
+    m, r = elem_mass(scene), scene.elements.radius_m
+    scene.elements.positions_m = ((0.0, r - m * 9.81 / scene.floor.stiffness_n_m, 0.0),)
+    scene.elements.velocities_m_s = ((1.0, 0.0, 0.0),)
+    scene.sim.dt_s, scene.sim.frame_rate_hz = 2e-5, 100.0
+    sim = make_sim(scene, arch)
+    mu, g = scene.floor.friction_coefficient, 9.81
+    t_roll = 2 * 1.0 / (7 * mu * g)
+    sim.step(round(0.5 * t_roll / sim.dt))
+    v_half = sim.state.to_numpy()["elem_vel"][0, 0]
+    assert v_half == pytest.approx(1.0 - mu * g * 0.5 * t_roll, rel=tol(arch, 5e-3, 1e-2))  # decelerating at mu g
+    sim.step(round(1.0 * t_roll / sim.dt))
+    snap = sim.state.to_numpy()
+    assert snap["elem_vel"][0, 0] == pytest.approx(5.0 / 7.0, rel=tol(arch, 3e-3, 1e-2))
+    assert snap["elem_omega"][0, 2] == pytest.approx(-snap["elem_vel"][0, 0] / r, rel=tol(arch, 5e-3, 1e-2))
