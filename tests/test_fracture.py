@@ -22,7 +22,8 @@ def test_map_scene_groups_hard_bonds_at_level_zero(sim):
     assert g.strategy == "hierarchical"
     assert g.hard_bonds.any() and (~g.hard_bonds).any()
     assert np.all(g.levels[g.hard_bonds] == 0) and np.all(g.levels[~g.hard_bonds] >= 1)
-    np.testing.assert_allclose(g.strength, strength_from_levels(g.levels, 1.0, 0.001, 30.0))
+    f = sim.scene.fracture
+    np.testing.assert_allclose(g.strength, strength_from_levels(g.levels, f.p0, f.pH, f.n))
     fields = sim.state.to_numpy()
     np.testing.assert_array_equal(fields["bond_level"], g.levels)
     np.testing.assert_allclose(fields["bond_strength"], g.strength, rtol=1e-6)
@@ -34,14 +35,16 @@ def test_map_scene_groups_hard_bonds_at_level_zero(sim):
 def test_regroup_changes_strengths_without_moving_anything(sim):
     sim.step(20)
     before = sim.state.to_numpy()
-    sim.regroup(n=0.001)
-    mid = sim.state.to_numpy()
-    for key in ("elem_pos", "elem_vel", "elem_quat", "elem_omega", "bond_intact"):
-        np.testing.assert_array_equal(before[key], mid[key], err_msg=key)
-    assert mid["time_s"] == before["time_s"]
-    g = sim.grouping
-    np.testing.assert_allclose(mid["bond_strength"], strength_from_levels(g.levels, 1.0, 0.001, 0.001), rtol=1e-6)
-    assert (mid["bond_strength"] < 0.01).mean() > 0.5  # n = 0.001: everything above level 0 is weak
+    for n, weak_fraction in ((30.0, (0.0, 0.05)), (0.001, (0.5, 1.0))):
+        sim.regroup(n=n)
+        mid = sim.state.to_numpy()
+        for key in ("elem_pos", "elem_vel", "elem_quat", "elem_omega", "bond_intact"):
+            np.testing.assert_array_equal(before[key], mid[key], err_msg=key)
+        assert mid["time_s"] == before["time_s"]
+        g = sim.grouping
+        np.testing.assert_allclose(mid["bond_strength"], strength_from_levels(g.levels, 1.0, 0.001, n), rtol=1e-6)
+        # n = 30: only the top levels are weak; n = 0.001: everything above level 0 is
+        assert weak_fraction[0] <= (mid["bond_strength"] < 0.01).mean() <= weak_fraction[1]
     sim.regroup(load_map(ROOT / "maps" / "upper_half_brittle.png"), n=30.0)
     after = sim.state.to_numpy()
     np.testing.assert_array_equal(before["elem_pos"], after["elem_pos"])
