@@ -121,6 +121,8 @@ class Solver:
                 self.bq[k] = quat_mul(quat_from_rotvec(h_drift * self.bw[k]), self.bq[k]).normalized()
             elif ti.static(launch) and self.state.time[None] >= self.b_launch[k]:
                 self.b_active[k] = 1  # enters with zero force: its contacts are computed this step
+                # where it would be had it flown since its launch time (no step is lost)
+                self.bx[k] += (self.state.time[None] - self.b_launch[k]) * self.bv[k]
                 self.bf[k] = ti.Vector([0.0, 0.0, 0.0])
                 self.btq[k] = ti.Vector([0.0, 0.0, 0.0])
 

@@ -25,7 +25,6 @@ class State:
         n, m, b = model.n_elements, model.n_bonds, model.scene.sim.max_balls
         self.n_elements, self.n_bonds, self.n_balls = n, m, b
         self.n_buckets = _next_pow2(2 * n)
-        vec3, vec4 = ti.types.vector(3, float), ti.types.vector(4, float)
         # dynamic element state
         self.elem_pos = ti.Vector.field(3, float, n)
         self.elem_vel = ti.Vector.field(3, float, n)
@@ -88,7 +87,6 @@ class State:
         self.breaking_enabled = ti.field(ti.i32, ())
         self.drag_per_s = ti.field(float, ())    # velocity damping, used only while settling
         self.steps = 0
-        self._vec3, self._vec4 = vec3, vec4
         self.reset()
 
     def reset(self):

@@ -255,3 +255,19 @@ def test_sliding_sphere_rolls_at_five_sevenths(arch):
     snap = sim.state.to_numpy()
     assert snap["elem_vel"][0, 0] == pytest.approx(5.0 / 7.0, rel=tol(arch, 3e-3, 1e-2))
     assert snap["elem_omega"][0, 2] == pytest.approx(-snap["elem_vel"][0, 0] / r, rel=tol(arch, 5e-3, 1e-2))
+
+
+def test_fire_launches_a_ball_now_from_a_free_slot(arch):
+    """Interactive shots: `fire` takes the next free slot, launches at the current time and flies."""
+    scene = load_scene(SCENES / "falling_sphere.toml")
+    scene.sim.gravity_m_s2 = (0.0, 0.0, 0.0)
+    scene.sim.max_balls = 2
+    sim = make_sim(scene, arch)
+    sim.step(10)
+    t_fire = sim.time_s
+    assert sim.fire((0.0, 5.0, 1.0), (0.0, 0.0, -2.0), radius_m=0.05) == 0
+    sim.step(100)
+    snap = sim.state.to_numpy()
+    assert snap["ball_active"][0] and not snap["ball_active"][1]
+    assert snap["ball_pos"][0, 2] == pytest.approx(1.0 - 2.0 * (sim.time_s - t_fire), abs=tol(arch, 1e-9, 1e-5))
+    assert sim.fire((0, 5, 1), (0, 0, -2)) == 1 and sim.fire((0, 5, 1), (0, 0, -2)) == -1  # slots used up
