@@ -2,6 +2,8 @@
 
     shatterbox run SCENE.toml [--frames N] [--arch cpu|gpu|cuda|vulkan] [--precision f32|f64]
                    [--set key=value ...] [--summary out.json] [--state out.npz] [--trajectory traj.npz]
+    shatterbox record SCENE.toml [--frames N | --seconds S] [--fps F] [--size WxH] [--out OUT.mp4|.gif|DIR/]
+                   [--color-mode material|fragment|level|strength] [--arch ...] [--precision ...] [--set ...]
 
 Exit codes: 0 success, 2 bad input (scene file, flags), 1 a failure during the run, 130 Ctrl-C.
 """
@@ -46,12 +48,37 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--trajectory", metavar="TRAJ.npz",
                      help="write positions and orientations of every element and ball at every frame")
     run.set_defaults(handler=_cmd_run)
+
+    from app.record import COLOR_MODES, parse_size, positive_float
+    rec = sub.add_parser("record", help="simulate a scene and render every frame offscreen into MP4, GIF or PNG frames",
+                         description="Simulate a scene and render each simulated frame offscreen (GGUI, software "
+                                     "Vulkan works) into a video: one video frame per simulated frame of 1/FPS s. "
+                                     "The run summary (plus video_* keys) is written beside it.")
+    _add_scene_args(rec)
+    rec.add_argument("--seconds", type=positive_float, default=None, metavar="S",
+                     help="simulated (and video) seconds to record: round(S * fps) frames; not with --frames")
+    rec.add_argument("--fps", type=positive_float, default=None, metavar="F",
+                     help="video frame rate, and simulated frames per second: overrides sim.frame_rate_hz "
+                          "(default: the scene's sim.frame_rate_hz)")
+    rec.add_argument("--size", type=parse_size, default=(1280, 720), metavar="WxH",
+                     help="frame size in pixels, both even (default: 1280x720)")
+    rec.add_argument("--out", metavar="PATH", default=None,
+                     help="output: .mp4 (H.264), .gif, or a folder of PNG frames (no extension, or a trailing '/'); "
+                          "default: recordings/<scene name>.mp4")
+    rec.add_argument("--color-mode", choices=COLOR_MODES, default="material",
+                     help="element colours (default: material)")
+    rec.set_defaults(handler=_cmd_record)
     return parser
 
 
 def _cmd_run(args) -> int:
     from app.run import run_scene
     return run_scene(args)
+
+
+def _cmd_record(args) -> int:
+    from app.record import record_scene
+    return record_scene(args)
 
 
 def main(argv=None) -> int:

@@ -27,18 +27,14 @@ def apply_cli_overrides(args) -> list[str]:
     return overrides
 
 
-def run_scene(args) -> int:
-    from tqdm import tqdm
-
+def build_simulation(scene, with_cells: bool = False):
+    """Build the model and its Simulation (warning on stderr about elements that did not fit and a
+    time step above the stability estimate): (model, sim, build seconds). Shared by run and record."""
     from sim.model import build_model
     from sim.simulation import Simulation
 
-    scene = load_scene(args.scene, apply_cli_overrides(args))
-    frames = scene.sim.frames if args.frames is None else args.frames
-    if frames < 0:
-        raise SceneError(f"{frames} is out of range: must be >= 0", "--frames")
     t0 = time.perf_counter()
-    model = build_model(scene, with_cells=False)
+    model = build_model(scene, with_cells=with_cells)
     if model.packing and model.packing.removed:
         print(f"shatterbox: warning: only {model.n_elements} of {model.packing.requested} elements fit "
               f"without overlap", file=sys.stderr)
@@ -47,7 +43,17 @@ def run_scene(args) -> int:
     if sim.dt > dt_bound:
         print(f"shatterbox: warning: dt = {sim.dt:.3g} s exceeds the stability estimate {dt_bound:.3g} s",
               file=sys.stderr)
-    build_s = time.perf_counter() - t0
+    return model, sim, time.perf_counter() - t0
+
+
+def run_scene(args) -> int:
+    from tqdm import tqdm
+
+    scene = load_scene(args.scene, apply_cli_overrides(args))
+    frames = scene.sim.frames if args.frames is None else args.frames
+    if frames < 0:
+        raise SceneError(f"{frames} is out of range: must be >= 0", "--frames")
+    model, sim, build_s = build_simulation(scene, with_cells=False)
     recorder = TrajectoryRecorder() if args.trajectory else None
     if recorder is not None:
         recorder.add(sim.state.to_numpy())

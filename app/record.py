@@ -1,0 +1,226 @@
+"""`shatterbox record`: simulate a scene and render every simulated frame offscreen into a video.
+
+One video frame per simulated frame: `--fps F` sets both the video frame rate and the simulated
+time per frame (it overrides `sim.frame_rate_hz`), so the video plays in real time at exactly F
+frames/s however slow rendering is. The model is built with Voronoi cells and drawn by
+`app.viewers.OffscreenViewer` (GGUI, hidden window; software Vulkan works).
+
+The output kind follows `--out`: `.mp4` (H.264 through imageio-ffmpeg; width and height must be
+even), `.gif` (Pillow; identical consecutive frames are merged into one longer frame by the GIF
+encoder, so a still scene can give fewer GIF frames, with the same total duration), or a folder of
+PNG frames when the path has no extension or ends with '/'. The summary JSON of `shatterbox run`,
+plus the `video_*` keys, goes beside the video (`<out stem>.json`, or `summary.json` in a PNG folder).
+
+An interrupted recording (Ctrl-C, or an error while simulating or rendering) still closes the
+writer, so the file plays with the frames done, and writes the summary with `"completed": false`.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from sim.io import save_summary
+from sim.scene import SceneError
+from sim.scene_file import load_scene
+
+from .run import apply_cli_overrides, build_simulation
+
+# kept here (not imported from app.render) so the command line can be built without importing Taichi
+COLOR_MODES = ("material", "fragment", "level", "strength")
+VIDEO_KINDS = {".mp4": "mp4", ".gif": "gif"}
+MP4_QUALITY = 8  # imageio's 0..10 scale (10: best)
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """'WxH' -> (W, H), both positive and even (H.264 with 4:2:0 chroma needs even sizes); an
+    argparse type, so bad values exit 2 with a message naming --size."""
+    parts = text.lower().replace(" ", "").split("x")
+    try:
+        w, h = (int(p) for p in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not WIDTHxHEIGHT in pixels, e.g. 1280x720") from None
+    if w <= 0 or h <= 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: width and height must be positive")
+    if w % 2 or h % 2:
+        raise argparse.ArgumentTypeError(f"{text!r}: width and height must be even (H.264 video needs even sizes), "
+                                         f"e.g. {w + w % 2}x{h + h % 2}")
+    if w > 8192 or h > 8192:
+        raise argparse.ArgumentTypeError(f"{text!r}: at most 8192 pixels a side")
+    return w, h
+
+
+def positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"{text!r} must be > 0")
+    return value
+
+
+def output_kind(out: str) -> tuple[str, Path]:
+    """('mp4' | 'gif' | 'png', path) for an --out value; SceneError (exit 2) for other extensions."""
+    path = Path(out)
+    if out.endswith(("/", os.sep)) or not path.suffix:
+        return "png", path
+    kind = VIDEO_KINDS.get(path.suffix.lower())
+    if kind is None:
+        raise SceneError(f"{out!r}: unknown video type {path.suffix!r}; use .mp4, .gif, or a folder (no extension "
+                         f"or a trailing '/') for PNG frames", "--out")
+    return kind, path
+
+
+def summary_path(kind: str, path: Path) -> Path:
+    return path / "summary.json" if kind == "png" else path.with_suffix(".json")
+
+
+def _check_writable(kind: str, path: Path):
+    folder = path if kind == "png" else path.parent
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise SceneError(f"cannot create the output folder {str(folder)!r}: {exc.strerror or exc}", "--out") from None
+    if not folder.is_dir() or not os.access(folder, os.W_OK | os.X_OK):
+        raise SceneError(f"the output folder {str(folder)!r} is not writable", "--out")
+    if kind != "png" and path.is_dir():
+        raise SceneError(f"{str(path)!r} is a folder; give a file name or end it with '/' for PNG frames", "--out")
+
+
+class FrameWriter:
+    """Appends (H, W, 3) uint8 frames to an MP4, a GIF or a PNG folder; `count` frames written."""
+
+    def __init__(self, kind: str, path: Path, fps: float):
+        self.kind, self.path, self.fps, self.count = kind, Path(path), float(fps), 0
+        self._writer = None
+        if kind == "mp4":
+            import imageio.v2 as iio
+            # macro_block_size=2: keep the exact (even) size instead of imageio's default resize to multiples of 16
+            self._writer = iio.get_writer(self.path, format="FFMPEG", mode="I", fps=self.fps, codec="libx264",
+                                          quality=MP4_QUALITY, macro_block_size=2, pixelformat="yuv420p",
+                                          ffmpeg_log_level="error")
+        elif kind == "gif":
+            import imageio.v2 as iio
+            self._writer = iio.get_writer(self.path, mode="I", duration=1000.0 / self.fps, loop=0)
+        elif kind == "png":
+            self.path.mkdir(parents=True, exist_ok=True)
+            for old in self.path.glob("frame_*.png"):  # a re-recording into the same folder: no stale frames
+                old.unlink()
+        else:
+            raise ValueError(f"unknown output kind {kind!r}")
+
+    def append(self, image: np.ndarray):
+        if self.kind == "png":
+            from .viewers import save_png
+            save_png(image, self.path / f"frame_{self.count:05d}.png")
+        else:
+            self._writer.append_data(image)
+        self.count += 1
+
+    def close(self):
+        if self._writer is not None:
+            writer, self._writer = self._writer, None
+            writer.close()
+
+
+def record_scene(args, on_frame=None, viewer=None) -> int:
+    """Run the `record` command for parsed arguments (see app/cli.py); returns the exit code.
+
+    on_frame(count, image): called after each frame is written (count = frames written so far); an
+    exception it raises (KeyboardInterrupt included) interrupts the recording like Ctrl-C or a
+    render error would. viewer: an object with the `app.viewers` Viewer interface to draw with
+    instead of a new `OffscreenViewer` (it is closed at the end).
+    """
+    from tqdm import tqdm
+
+    if args.frames is not None and args.seconds is not None:
+        raise SceneError("give --frames or --seconds, not both", "--seconds")
+    kind, out = output_kind(args.out) if args.out else (None, None)
+    overrides = apply_cli_overrides(args)
+    if args.fps is not None:
+        overrides.append(f"sim.frame_rate_hz={float(args.fps)!r}")
+    scene = load_scene(args.scene, overrides)
+    fps = float(scene.sim.frame_rate_hz)
+    if args.seconds is not None:
+        frames = int(round(args.seconds * fps))
+    else:
+        frames = scene.sim.frames if args.frames is None else args.frames
+    if frames < 0:
+        raise SceneError(f"{frames} is out of range: must be >= 0", "--frames")
+    if out is None:
+        kind, out = "mp4", Path("recordings") / f"{scene.name}.mp4"
+    _check_writable(kind, out)
+    size = tuple(args.size)
+
+    model, sim, build_s = build_simulation(scene, with_cells=True)
+    if viewer is None:
+        from .viewers import OffscreenViewer
+        viewer = OffscreenViewer(size=size, color_mode=args.color_mode)
+    writer = None
+    render_s = encode_s = 0.0
+    first_render_s = None
+    completed, code = False, 0
+    bar = tqdm(total=frames, unit="frame", disable=args.quiet or None, file=sys.stderr,
+               desc=f"{scene.name} ({model.n_elements} elements, {sim.arch}) -> {out}")
+    try:
+        writer = FrameWriter(kind, out, fps)
+        for _ in range(frames):
+            sim.step_frame()
+            t0 = time.perf_counter()
+            viewer.begin()
+            viewer.draw(sim)
+            image = viewer.frame()
+            t1 = time.perf_counter()
+            writer.append(image)
+            render_s += t1 - t0
+            if first_render_s is None:  # opens the window and compiles the cell kernel
+                first_render_s = t1 - t0
+            encode_s += time.perf_counter() - t1
+            bar.update(1)
+            if on_frame is not None:
+                on_frame(writer.count, image)
+        completed = True
+    except KeyboardInterrupt:
+        print(f"\nshatterbox: interrupted after {sim.frames_done} frames", file=sys.stderr)
+        code = 130
+    except Exception as exc:  # keep what was recorded: the writer is closed and the summary written below
+        print(f"\nshatterbox: error after {sim.frames_done} frames: {exc}", file=sys.stderr)
+        code = 1
+    finally:
+        bar.close()
+        written = 0
+        if writer is not None:
+            try:
+                writer.close()
+            except Exception as exc:  # noqa: BLE001
+                print(f"shatterbox: error closing {out}: {exc}", file=sys.stderr)
+                code = code or 1
+            written = writer.count
+        try:
+            viewer.close()
+        except Exception:  # noqa: BLE001  (a viewer that failed to open may fail to close too)
+            pass
+    if not completed:
+        if written:
+            print(f"shatterbox: closed {out} with the {written} frames done (playable)", file=sys.stderr)
+        else:
+            print(f"shatterbox: no frames were written to {out}", file=sys.stderr)
+    snap = sim.snapshot()
+    summary = sim.summary(snap)
+    summary.update(completed=completed, build_time_s=build_s, scene_file=str(args.scene),
+                   video_path=str(out), video_kind=kind, video_frames=written, video_fps=fps,
+                   video_size=list(size), color_mode=getattr(viewer, "color_mode", args.color_mode),
+                   render_time_per_frame_s=render_s / written if written else None,
+                   render_time_first_frame_s=first_render_s,
+                   encode_time_per_frame_s=encode_s / written if written else None)
+    spath = summary_path(kind, out)
+    save_summary(spath, summary)
+    if completed:
+        print(f"shatterbox: wrote {out} ({written} frames, {size[0]}x{size[1]}, {fps:g} fps; "
+              f"{summary['render_time_per_frame_s'] or 0:.3f} s render per frame) and {spath}", file=sys.stderr)
+    return code
