@@ -5,6 +5,7 @@ is initialised once per backend and module. Vulkan runs on Debian's software Vul
 where there is no GPU; set SHATTERBOX_REQUIRE_VULKAN=1 (CI does) to fail rather than skip when
 it is missing.
 """
+import functools
 import os
 import sys
 from pathlib import Path
@@ -41,6 +42,21 @@ def arch(request):
                 pytest.fail("Taichi's Vulkan backend is not available (install mesa-vulkan-drivers libvulkan1)")
             pytest.skip("Taichi's Vulkan backend is not available here")
     return request.param
+
+
+@functools.lru_cache(maxsize=None)
+def _offscreen():
+    from app.viewers import offscreen_available
+    return offscreen_available()
+
+
+def require_offscreen():
+    """Skip (or, with SHATTERBOX_REQUIRE_VULKAN=1, fail) when GGUI cannot render offscreen."""
+    ok, reason = _offscreen()
+    if not ok:
+        if os.environ.get("SHATTERBOX_REQUIRE_VULKAN") == "1":
+            pytest.fail(f"GGUI offscreen rendering is not available: {reason}")
+        pytest.skip(reason)
 
 
 def precision_for(arch: str) -> str:

@@ -5,15 +5,13 @@ Rendering needs GGUI to open a hidden window (a Vulkan driver, e.g. Debian's lav
 that render are skipped when that fails, unless SHATTERBOX_REQUIRE_VULKAN=1, where they fail.
 """
 import json
-import os
 import subprocess
 import sys
 
 import numpy as np
 import pytest
-from conftest import ROOT
+from conftest import ROOT, require_offscreen
 
-from app.viewers import offscreen_available
 
 SCENE = """\
 name = "tiny"
@@ -36,19 +34,9 @@ radius_m = 0.06
 """
 W, H, FRAMES, FPS = 160, 120, 4, 30
 
-_GGUI = None
-
-
 @pytest.fixture(scope="module")
 def offscreen():
-    global _GGUI
-    if _GGUI is None:
-        _GGUI = offscreen_available()
-    ok, reason = _GGUI
-    if not ok:
-        if os.environ.get("SHATTERBOX_REQUIRE_VULKAN") == "1":
-            pytest.fail(f"GGUI offscreen rendering is not available: {reason}")
-        pytest.skip(reason)
+    require_offscreen()
 
 
 @pytest.fixture(scope="module")

@@ -5,7 +5,6 @@ The Taichi tests take conftest's `arch` fixture (cpu, and vulkan where available
 render also needs GGUI to open a hidden window (a Vulkan driver, e.g. Debian's lavapipe); it is
 skipped when that fails, unless SHATTERBOX_REQUIRE_VULKAN=1, where it fails instead.
 """
-import os
 
 import numpy as np
 import pytest
@@ -14,9 +13,9 @@ from sim import BondSpec, ElementsSpec, FloorSpec, Scene, WallSpec, build_model
 
 from app.render import (FRAGMENT_MAIN, NO_BONDS, STONE, Camera, CellMesh, cell_triangle_normals, element_colours,
                         fragment_palette, inflated_vertices, quat_to_matrix, ramp)
-from app.viewers import BACKGROUND, NullViewer, OffscreenViewer, offscreen_available
+from app.viewers import BACKGROUND, NullViewer, OffscreenViewer
 
-from conftest import precision_for
+from conftest import precision_for, require_offscreen
 
 SMALL_WALL = Scene(wall=WallSpec(size_m=(0.4, 0.4, 0.08), elements=200, settle_s=0.0))
 
@@ -32,18 +31,6 @@ def wall_sim(arch, wall_model):
     return Simulation(wall_model, arch=arch, precision=precision_for(arch))
 
 
-_GGUI = None
-
-
-def require_offscreen():
-    global _GGUI
-    if _GGUI is None:
-        _GGUI = offscreen_available()
-    ok, reason = _GGUI
-    if not ok:
-        if os.environ.get("SHATTERBOX_REQUIRE_VULKAN") == "1":
-            pytest.fail(f"GGUI offscreen rendering is not available: {reason}")
-        pytest.skip(reason)
 
 
 # --- geometry (numpy only) --------------------------------------------------------------------
