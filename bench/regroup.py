@@ -27,7 +27,7 @@ def time_regroups(sim, maps, repeats=5):
     map_times, param_times = [], []
     for r in range(repeats):
         bmap = maps[r % len(maps)]
-        sim.fracture._levels_cache.clear()
+        sim.fracture.forget()
         t0 = time.perf_counter()
         sim.regroup(bmap, strategy="hierarchical")
         map_times.append(time.perf_counter() - t0)

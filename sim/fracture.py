@@ -48,22 +48,28 @@ class FractureControl:
         self.model = model
         mid = 0.5 * (model.elem_pos0[model.bond_pairs[:, 0]] + model.elem_pos0[model.bond_pairs[:, 1]])
         self._midpoints = mid
-        self._levels_cache = {}
+        self._cached = None  # (map, threshold, hard bonds, hard elements, levels) of the last grouping
 
-    def _masks(self, bmap, threshold):
-        from .brittleness import hard_bonds, wall_face_uv
-        md = self.model
-        if bmap is None or md.box_lo is None:
-            return None, None
-        u, v = wall_face_uv(md.elem_pos0, md.box_lo, md.box_hi)
-        return hard_bonds(self._midpoints, md.box_lo, md.box_hi, bmap, threshold), bmap.is_hard(u, v, threshold)
+    def forget(self):
+        """Drop the cached levels (benchmarks time a full regroup with it)."""
+        self._cached = None
 
-    def _levels(self, bmap, threshold, hard):
-        key = (id(bmap), threshold)
-        if key not in self._levels_cache:
+    def _map_grouping(self, bmap, threshold):
+        """Hard masks and hierarchy levels for a map, recomputed only when the map or threshold
+        changes. The cache holds the map itself and compares identity, so a new map object can never
+        be mistaken for a freed one."""
+        c = self._cached
+        if c is None or c[0] is not bmap or c[1] != threshold:
+            from .brittleness import hard_bonds, wall_face_uv
             md = self.model
-            self._levels_cache = {key: bond_levels(md.bond_pairs, md.bond_rest_length, md.n_elements, hard)}
-        return self._levels_cache[key]
+            hard = hard_elements = None
+            if bmap is not None and md.box_lo is not None:
+                u, v = wall_face_uv(md.elem_pos0, md.box_lo, md.box_hi)
+                hard = hard_bonds(self._midpoints, md.box_lo, md.box_hi, bmap, threshold)
+                hard_elements = bmap.is_hard(u, v, threshold)
+            levels = bond_levels(md.bond_pairs, md.bond_rest_length, md.n_elements, hard) if md.n_bonds else None
+            self._cached = c = (bmap, threshold, hard, hard_elements, levels)
+        return c[2], c[3], c[4]
 
     def group(self, spec, bmap=None) -> Grouping:
         """The grouping for these settings; p_i is also scaled by the model's per-bond strengths
@@ -73,12 +79,10 @@ class FractureControl:
         return g
 
     def _group(self, spec, bmap) -> Grouping:
-        md = self.model
-        hard, hard_elements = self._masks(bmap, spec.map_threshold)
-        m = md.n_bonds
+        hard, hard_elements, hier_levels = self._map_grouping(bmap, spec.map_threshold)
+        m = self.model.n_bonds
         if m == 0:
             return Grouping(spec.strategy, np.zeros(0, np.int32), np.ones(0), hard, hard_elements)
-        hier_levels = self._levels(bmap, spec.map_threshold, hard)
         hier_strength = strength_from_levels(hier_levels, spec.p0, spec.pH, spec.n)
         if spec.strategy == "hierarchical":
             return Grouping("hierarchical", hier_levels.astype(np.int32), hier_strength, hard, hard_elements)

@@ -48,6 +48,10 @@ def test_regroup_changes_strengths_without_moving_anything(sim):
     sim.regroup(load_map(ROOT / "maps" / "upper_half_brittle.png"), n=30.0)
     after = sim.state.to_numpy()
     np.testing.assert_array_equal(before["elem_pos"], after["elem_pos"])
+    from sim.grouping import bond_levels
+    md = sim.model
+    np.testing.assert_array_equal(sim.grouping.levels, bond_levels(md.bond_pairs, md.bond_rest_length,
+                                                                    md.n_elements, sim.grouping.hard_bonds))
     y = sim.model.elem_pos0[:, 1]
     assert sim.grouping.hard_elements[y < 0.49].all() and not sim.grouping.hard_elements[y > 0.51].any()
     sim.step(5)  # still steps after a regroup
