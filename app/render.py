@@ -27,6 +27,7 @@ COLOR_MODES = ("material", "fragment", "level", "strength")
 
 STONE = np.array([0.60, 0.58, 0.55], dtype=np.float32)           # material mode base colour
 FRAGMENT_MAIN = np.array([170, 165, 155], dtype=np.float32) / 255  # fragment 0 (the largest), as app/pictures.py
+DEBRIS_SHADE = 0.8                                               # debris: their element's colour, darker
 NO_BONDS = np.array([0.45, 0.45, 0.45], dtype=np.float32)        # level/strength mode: an element without bonds
 # level/strength ramp from hard (strong, level 0) to brittle (weak, top level): dark blue -> teal -> yellow
 _RAMP = np.array([[0.16, 0.11, 0.42], [0.17, 0.40, 0.56], [0.13, 0.62, 0.53], [0.45, 0.80, 0.33], [0.99, 0.91, 0.14]],
@@ -259,6 +260,9 @@ class CellMesh:
         self.triangles.from_numpy(cells.triangles.astype(np.int32))
         self.body_normals.from_numpy(normals.astype(np.float32))
         self.lift.from_numpy(np.where(on_box, inflate_m, 0.0).astype(np.float32))
+        self.triangle_offset = ti.field(ti.i32, n + 1)   # CSR: cell e owns triangles [offset[e], offset[e+1])
+        self.triangle_offset.from_numpy(cells.triangle_offset.astype(np.int32))
+        self.mean_triangles = nt / max(n, 1)
         self.set_colours(material_colours(n))
 
     def set_colours(self, colours):
@@ -331,3 +335,65 @@ def quat_to_matrix(q) -> np.ndarray:
         np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
         np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
     ], -2)
+
+
+@ti.data_oriented
+class DebrisMesh:
+    """Fine debris (`sim.debris.Debris`) as one flat-shaded triangle buffer: each piece is a copy of
+    its element's cell from `cells` (a CellMesh), scaled by the piece's size and moved with it,
+    in the element's colour darkened by `DEBRIS_SHADE` (fresh fracture surfaces).
+
+    Pieces are packed one after another each frame (a serial prefix sum over the debris slots,
+    cheap next to the triangles); `vertex_count` is how many corners of `vertices`, `normals`,
+    `corner_colours` to draw. The buffer holds `headroom` x the mean cell's triangles per slot;
+    pieces beyond it are not drawn.
+    """
+
+    def __init__(self, cells: CellMesh, debris, headroom: float = 1.5):
+        self.cells, self.debris = cells, debris
+        self.capacity = max(1, int(math.ceil(debris.cap * cells.mean_triangles * headroom)))  # triangles
+        self.first = ti.field(ti.i32, debris.cap)   # first output triangle of each slot
+        self.total = ti.field(ti.i32, ())
+        self.vertices = ti.Vector.field(3, ti.f32, 3 * self.capacity)
+        self.normals = ti.Vector.field(3, ti.f32, 3 * self.capacity)
+        self.corner_colours = ti.Vector.field(3, ti.f32, 3 * self.capacity)
+
+    @property
+    def vertex_count(self) -> int:
+        return 3 * int(self.total[None])
+
+    def update(self):
+        d = self.debris
+        self._update(d.pos, d.quat, d.scale, d.owner, d.alive)
+
+    @ti.kernel
+    def _update(self, pos: ti.template(), quat: ti.template(), scale: ti.template(), owner: ti.template(),
+                alive: ti.template()):
+        c = self.cells
+        total = 0
+        ti.loop_config(serialize=True)
+        for d in range(self.debris.cap):
+            self.first[d] = total
+            if alive[d]:
+                e = owner[d]
+                count = c.triangle_offset[e + 1] - c.triangle_offset[e]
+                if total + count <= self.capacity:
+                    total += count
+                else:
+                    self.first[d] = -1
+        self.total[None] = total
+        for d in range(self.debris.cap):
+            if alive[d] and self.first[d] >= 0:
+                e = owner[d]
+                q, p, k_scale = quat[d], pos[d], scale[d]
+                col = c.colours[e] * DEBRIS_SHADE
+                t0 = c.triangle_offset[e]
+                for t in range(t0, c.triangle_offset[e + 1]):
+                    out = 3 * (self.first[d] + t - t0)
+                    tri = c.triangles[t]
+                    nrm = ti.cast(quat_rotate(q, c.body_normals[t]), ti.f32)
+                    for k in ti.static(range(3)):
+                        corner = ti.cast(p + quat_rotate(q, k_scale * c.body_vertices[tri[k]]), ti.f32)
+                        self.vertices[out + k] = corner
+                        self.normals[out + k] = nrm
+                        self.corner_colours[out + k] = col

@@ -25,7 +25,7 @@ from typing import Optional, Protocol
 
 import numpy as np
 
-from .render import COLOR_MODES, Camera, CellMesh, cell_shade, element_colours
+from .render import COLOR_MODES, Camera, CellMesh, DebrisMesh, cell_shade, element_colours
 
 BACKGROUND = (0.11, 0.12, 0.14)
 FLOOR_COLOUR = (0.32, 0.31, 0.29)
@@ -138,6 +138,7 @@ class OffscreenViewer:
         md = sim.model
         self._model = md
         self._colour_key = None
+        self._debris_mesh = None
         self.cells = CellMesh(md.cells, inflate_m=self.inflate_m) if md.cells is not None else None
         if self.cells is None:  # explicit elements: spheres of the element radius
             self._elem_centres = ti.Vector.field(3, ti.f32, md.n_elements)
@@ -193,6 +194,7 @@ class OffscreenViewer:
             radii[:k] = st.ball_radius.to_numpy()[active]
             self._ball_centres.from_numpy(centres)
             self._ball_radii.from_numpy(radii)
+        debris_vertices = self._update_debris(sim)
         _ti().sync()
         t1 = time.perf_counter()
         self.camera.apply(self._ti_camera)
@@ -203,6 +205,9 @@ class OffscreenViewer:
             scene.mesh(self.cells.vertices, normals=self.cells.normals, per_vertex_color=self.cells.corner_colours)
         else:
             scene.particles(self._elem_centres, radius=float(sim.model.elem_radius), per_vertex_color=self._elem_colours)
+        if debris_vertices:
+            dm = self._debris_mesh
+            scene.mesh(dm.vertices, normals=dm.normals, per_vertex_color=dm.corner_colours, vertex_count=debris_vertices)
         if k:
             scene.particles(self._ball_centres, radius=0.05, color=BALL_COLOUR, per_vertex_radius=self._ball_radii,
                             index_count=k)
@@ -212,6 +217,17 @@ class OffscreenViewer:
         self._canvas.scene(scene)
         self.timings = {"update": t1 - t0, "submit": time.perf_counter() - t1}
         self._drawn = True
+
+    def _update_debris(self, sim) -> int:
+        """Fill the debris buffer (scaled cell copies) when the simulation sheds debris; returns
+        the corners to draw (0: none, or a model without cells, whose debris are not drawn)."""
+        debris = getattr(sim, "debris", None)
+        if debris is None or self.cells is None or debris.count[None] == 0:
+            return 0
+        if self._debris_mesh is None or self._debris_mesh.debris is not debris:
+            self._debris_mesh = DebrisMesh(self.cells, debris)
+        self._debris_mesh.update()
+        return self._debris_mesh.vertex_count
 
     def frame(self) -> np.ndarray:
         """The frame drawn since `begin` as (H, W, 3) uint8, rows from the top."""

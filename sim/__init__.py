@@ -4,11 +4,11 @@ Taichi is imported only when a simulation is made (`Simulation`), so scene handl
 builders load fast and print nothing.
 """
 from .model import Model, build_model
-from .scene import (BondSpec, ElementsSpec, FloorSpec, FractureSpec, MaterialSpec, Scene, SceneError, Shot, SimSpec,
+from .scene import (BondSpec, DebrisSpec, ElementsSpec, FloorSpec, FractureSpec, MaterialSpec, Scene, SceneError, Shot, SimSpec,
                     WallSpec, validate_scene)
 from .scene_file import load_scene, scene_from_dict
 
-__all__ = ["BondSpec", "ElementsSpec", "FloorSpec", "FractureSpec", "MaterialSpec", "Model", "Scene", "SceneError", "Shot",
+__all__ = ["BondSpec", "DebrisSpec", "ElementsSpec", "FloorSpec", "FractureSpec", "MaterialSpec", "Model", "Scene", "SceneError", "Shot",
            "SimSpec", "Simulation", "WallSpec", "build_model", "load_scene", "scene_from_dict", "validate_scene"]
 
 

@@ -32,6 +32,13 @@ def coulomb_cap(ft, fn, mu):
 
 
 @ti.func
+def contact_energy(xi, ri, xj, rj, k_n):
+    """Spring energy 0.5 k delta^2 of the normal contact spring of two spheres (0 apart), J."""
+    overlap = ti.max(0.0, ri + rj - (xj - xi).norm())
+    return 0.5 * k_n * overlap * overlap
+
+
+@ti.func
 def sphere_contact(xi, vi, wi, ri, xj, vj, wj, rj, k_n, eta_n, eta_t, mu):
     """Force and torque on sphere i from sphere j when they overlap.
 

@@ -116,6 +116,37 @@ class FractureSpec:
 
 
 @dataclass
+class DebrisSpec:
+    """Fine debris (paper 3.1, METHOD.md section 2): visual chips shed by elements that take a hit.
+
+    When the spring energy delivered to an element (its peak contact spring energy in collisions
+    plus half the stored energy of each of its bonds that breaks) reaches `energy_threshold_j`, it sheds
+    `pieces_per_event` debris, each a scaled copy of its own Voronoi cell. Sizes follow the
+    Rosin-Rammler distribution P(size < d) = 1 - exp(-(d / d_c)^m) with the characteristic size
+    d_c = max_size_fraction x 2r x (E_threshold / E)^size_energy_exponent: more energy, finer debris
+    (exponent 1 is Rittinger's law: new surface, hence 1 / size, in proportion to the energy).
+    Debris fly ballistically under gravity, bounce on the floor and come to rest there. They do not
+    act on the elements (visual only; their mass is not taken from the wall). Off by default: then
+    nothing is allocated and no kernel runs for them.
+    """
+    enabled: bool = param(False, "", "shed fine debris from elements that release enough spring energy")
+    energy_threshold_j: float = param(0.5, "J", "spring energy delivered to one element (its peak contact spring energy in collisions plus half the spring energy of each of its bonds that breaks) at which it sheds debris; for the default wall a 15 m/s ball's direct hit delivers 1-25 J, a breaking p = 1 bond about 0.1-0.5 J, and the standing wall's own weight a few mJ", lo=0.0, lo_open=True)
+    pieces_per_event: int = param(6, "", "debris an element sheds each time its released energy reaches the threshold", lo=1, hi=64)
+    max_events_per_element: int = param(2, "", "how many times one element may shed debris", lo=1, hi=1000)
+    rosin_rammler_shape: float = param(1.2, "", "uniformity exponent m of the Rosin-Rammler size distribution (crushed rock: about 0.7-1.5; large m: sizes close to d_c)", lo=0.0, lo_open=True)
+    size_energy_exponent: float = param(1.0, "", "d_c falls as (E_threshold / E)^this with the released energy E (1: Rittinger's law; 0: d_c independent of the energy)", lo=0.0)
+    max_size_fraction: float = param(0.35, "", "characteristic size d_c at the threshold energy, and the largest debris size, as a fraction of the element diameter 2r", lo=0.0, lo_open=True, hi=1.0)
+    min_size_fraction: float = param(0.05, "", "smallest debris size, as a fraction of the element diameter (finer debris are drawn at this size)", lo=0.0, lo_open=True, hi=1.0)
+    kinetic_fraction: float = param(0.05, "", "fraction of the released energy that becomes the debris' kinetic energy (relative to their element)", lo=0.0, hi=1.0)
+    max_speed_m_s: float = param(6.0, "m/s", "cap on a debris piece's speed relative to its element", lo=0.0)
+    max_spin_rad_s: float = param(30.0, "rad/s", "largest initial spin of a debris piece (random axis)", lo=0.0)
+    restitution: float = param(0.3, "", "ratio of the normal speed after and before a debris piece hits the floor", lo=0.0, hi=1.0)
+    friction_coefficient: float = param(0.6, "", "Coulomb friction of debris on the floor (in impacts and sliding)", lo=0.0)
+    max_pieces: int = param(4096, "", "debris slots; when all are used the oldest debris is recycled", lo=1, hi=1_000_000)
+    time_step_s: float = param(1.0e-3, "s", "debris are advanced once per frame in sub-steps of at most this", lo=0.0, lo_open=True)
+
+
+@dataclass
 class SimSpec:
     """Time stepping, backend and run length."""
     dt_s: float = param(2.5e-5, "s", "requested time step; rounded down so a frame is a whole number of steps", lo=0.0, lo_open=True)
@@ -138,6 +169,7 @@ class Scene:
     material: MaterialSpec = field(default_factory=MaterialSpec)
     floor: FloorSpec = field(default_factory=FloorSpec)
     fracture: FractureSpec = field(default_factory=FractureSpec)
+    debris: DebrisSpec = field(default_factory=DebrisSpec)
     shots: list = field(default_factory=list)
     sim: SimSpec = field(default_factory=SimSpec)
     name: str = "scene"
@@ -160,7 +192,7 @@ class Scene:
 
 SECTIONS = {
     "wall": WallSpec, "elements": ElementsSpec, "bonds": BondSpec, "material": MaterialSpec,
-    "floor": FloorSpec, "fracture": FractureSpec, "sim": SimSpec,
+    "floor": FloorSpec, "fracture": FractureSpec, "debris": DebrisSpec, "sim": SimSpec,
 }
 
 
@@ -250,7 +282,7 @@ def validate_scene(scene: Scene, source: str = "<scene>") -> Scene:
     if scene.wall is not None and scene.elements is not None:
         raise SceneError("give either [wall] or [elements], not both", source, "elements")
     specs = [("sim", scene.sim), ("material", scene.material), ("floor", scene.floor), ("bonds", scene.bonds),
-             ("fracture", scene.fracture)]
+             ("fracture", scene.fracture), ("debris", scene.debris)]
     specs += [("wall", scene.wall)] if scene.wall is not None else [("elements", scene.elements)]
     specs += [(f"shots[{i}]", s) for i, s in enumerate(scene.shots)]
     for section, spec in specs:  # the Python API path gets the same checks as scene files
@@ -271,6 +303,9 @@ def validate_scene(scene: Scene, source: str = "<scene>") -> Scene:
             raise SceneError(f"has {len(scene.bonds.strength)} entries but there are {len(pairs)} pairs", source, "bonds.strength")
         if np.any(pairs < 0) or np.any(pairs >= n) or np.any(pairs[:, 0] == pairs[:, 1]) or np.any(pairs != np.round(pairs)):
             raise SceneError(f"every pair must name two different elements in 0..{n - 1}", source, "bonds.pairs")
+    if scene.debris.min_size_fraction > scene.debris.max_size_fraction:
+        raise SceneError(f"{scene.debris.min_size_fraction} is larger than debris.max_size_fraction "
+                         f"({scene.debris.max_size_fraction})", source, "debris.min_size_fraction")
     if scene.fracture.strategy == "binary" and not scene.fracture.map:
         raise SceneError("the binary strategy needs a brittleness map: set fracture.map", source, "fracture.strategy")
     if len(scene.shots) > scene.sim.max_balls:

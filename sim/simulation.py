@@ -48,6 +48,8 @@ class Simulation:
         self.regroup()
         self.settle_time_s = 0.0
         self._settled_pose = self._settle()
+        self._debris = None
+        self.enable_debris(scene.debris.enabled)
 
     @classmethod
     def from_scene(cls, scene: Scene, arch: str | None = None, precision: str | None = None,
@@ -70,8 +72,27 @@ class Simulation:
     def step(self, count: int = 1):
         t0 = time.perf_counter()
         self.solver.step(count)
+        if self.debris is not None:  # one launch per call: sheds and moves the debris up to now
+            self.debris.advance(self.time_s)
         self._sync()
         self.wall_time_s += time.perf_counter() - t0
+
+    def enable_debris(self, enabled: bool = True):
+        """Turn fine debris on (allocated the first time) or off (then no debris kernel runs; the
+        pieces already shed stay put and carry on when debris come back on; bonds broken while
+        debris were off shed nothing)."""
+        self.scene.debris.enabled = bool(enabled)
+        self.state.debris_feed[None] = int(enabled)  # the step records collision energies only for debris
+        if enabled and self._debris is None:
+            from .debris import Debris
+            self._debris = Debris(self.state, self.scene.debris, self.scene.sim.seed)
+        if enabled:
+            self._debris.last_time = self.time_s
+
+    @property
+    def debris(self):
+        """The `sim.debris.Debris` while debris are on, else None."""
+        return self._debris if self.scene.debris.enabled else None
 
     def step_frame(self):
         self.step(self.scene.steps_per_frame)
@@ -123,6 +144,8 @@ class Simulation:
             self.state.load_pose(self._settled_pose)
         self.solver.invalidate()
         self.frames_done = 0
+        if self._debris is not None:
+            self._debris.reset()
 
     def regroup(self, bmap=KEEP, **changes) -> Grouping:
         """Regroup the bonds in place: new map (a BrittlenessMap, or None for no map) and/or new
@@ -219,6 +242,10 @@ class Simulation:
             "kinetic_energy_j": e["kinetic_j"],
             "energy_j": e,
             "max_speed_m_s": float(speeds.max()) if len(speeds) else 0.0,
+            "debris_enabled": self.debris is not None,
+            "debris_events": int(self._debris.events[None]) if self._debris is not None else 0,
+            "debris_shed": int(self._debris.count[None]) if self._debris is not None else 0,
+            "debris_pieces": self._debris.n_alive() if self._debris is not None else 0,
             "strategy": self.grouping.strategy,
             "map": self.scene.fracture.map or None,
             "levels": self.grouping.top_level,

@@ -13,7 +13,7 @@ Material constants are compile-time constants of the kernel; values users change
 
 import taichi as ti
 
-from .forces import bend_angle, bond_state, floor_contact, hash_cell, same_cell, sphere_contact
+from .forces import bend_angle, bond_state, contact_energy, floor_contact, hash_cell, same_cell, sphere_contact
 from .quat import quat_from_rotvec, quat_mul
 from .state import State
 
@@ -188,6 +188,8 @@ class Solver:
                     s.bond_intact[m] = 0
                     s.bond_broken_by[m] = code
                     s.bond_broken_time[m] = s.time[None]
+                    # what the spring held is released into its two elements (fine debris feed on it)
+                    s.bond_break_energy[m] = 0.5 * self.k_b * gap.dot(gap) + 0.5 * self.k_t * twist * twist
                 else:
                     fa = self.k_b * gap + self.eta_b * gap_vel
                     axis = (self.x[b] - self.x[a]).normalized()
@@ -203,6 +205,8 @@ class Solver:
             xi, vi, wi = self.x[i], self.v[i], self.w[i]
             force = s.gravity[None] / self.inv_m[i]
             torque = ti.Vector([0.0, 0.0, 0.0])
+            feed = s.debris_feed[None]  # fine debris want the collision energy; 0 otherwise
+            e_contact = 0.0
             for e in range(s.adj_offset[i], s.adj_offset[i + 1]):
                 m = s.adj_bond[e]
                 if s.bond_intact[m]:
@@ -229,16 +233,25 @@ class Solver:
                                                 self.k_c, self.eta_cn, self.eta_ct, self.mu)
                         force += fc
                         torque += tc
+                        if feed:  # each element of a pair takes half the contact spring's energy
+                            e_contact += 0.5 * contact_energy(xi, self.r, self.x[j], self.r, self.k_c)
             for k in range(self.b):
                 if s.ball_active[k]:
                     fc, tc = sphere_contact(xi, vi, wi, self.r, self.bx[k], self.bv[k], self.bw[k], self.br[k],
                                             self.k_c, self.eta_cn, self.eta_ct, self.mu)
                     force += fc
                     torque += tc
+                    if feed:  # a ball is one rigid body: the element takes all of it
+                        e_contact += contact_energy(xi, self.r, self.bx[k], self.br[k], self.k_c)
             if ti.static(self.floor_on):
                 fc, tc = floor_contact(xi, vi, wi, self.r, self.floor_y, self.k_f, self.eta_fn, self.eta_ft, self.mu_f)
                 force += fc
                 torque += tc
+                if feed:
+                    dip = ti.max(0.0, self.r - (xi[1] - self.floor_y))
+                    e_contact += 0.5 * self.k_f * dip * dip
+            if feed:
+                s.elem_contact_peak[i] = ti.max(s.elem_contact_peak[i], e_contact)
             self.f[i] = force
             self.tq[i] = torque
 

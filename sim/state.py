@@ -46,6 +46,7 @@ class State:
         self.bond_intact = ti.field(ti.i32, mb)
         self.bond_broken_by = ti.field(ti.i32, mb)
         self.bond_broken_time = ti.field(float, mb)
+        self.bond_break_energy = ti.field(float, mb)  # spring energy the bond held when it broke, J (debris)
         self.bond_force_a = ti.Vector.field(3, float, mb)    # force on the first end; the second gets minus it
         self.bond_torque_a = ti.Vector.field(3, float, mb)
         self.bond_torque_b = ti.Vector.field(3, float, mb)
@@ -86,6 +87,10 @@ class State:
         self.gravity = ti.Vector.field(3, float, ())
         self.breaking_enabled = ti.field(ti.i32, ())
         self.drag_per_s = ti.field(float, ())    # velocity damping, used only while settling
+        # fine debris (sim/debris.py): while debris_feed is 1 the step records each element's peak
+        # contact spring energy, J, which the debris kernel reads and clears
+        self.debris_feed = ti.field(ti.i32, ())
+        self.elem_contact_peak = ti.field(float, n)
         self.steps = 0
         self.reset()
 
@@ -122,6 +127,7 @@ class State:
         self.bond_intact.fill(1)
         self.bond_broken_by.fill(0)
         self.bond_broken_time.fill(np.inf)
+        self.bond_break_energy.fill(0.0)
         shots = shot_arrays(sc)
         self.ball_pos.from_numpy(shots["pos"].astype(self._np_float))
         self.ball_vel.from_numpy(shots["vel"].astype(self._np_float))
@@ -137,6 +143,7 @@ class State:
         self.step_index[None] = 0
         self.breaking_enabled[None] = 1
         self.drag_per_s[None] = 0.0
+        self.elem_contact_peak.fill(0.0)
         self.gravity[None] = sc.sim.gravity_m_s2
         self.steps = 0
 
@@ -173,6 +180,7 @@ class State:
             "bond_intact": self.bond_intact.to_numpy()[:m].astype(bool),
             "bond_broken_by": self.bond_broken_by.to_numpy()[:m],
             "bond_broken_time": self.bond_broken_time.to_numpy()[:m],
+            "bond_break_energy": self.bond_break_energy.to_numpy()[:m],
             "bond_strength": self.bond_strength.to_numpy()[:m],
             "bond_level": self.bond_level.to_numpy()[:m],
             "elem_anchored": self.elem_anchored.to_numpy().astype(bool),
