@@ -12,8 +12,8 @@ The model (`sim.scene.DebrisSpec` documents every constant):
 - *Emission.* An element delivered at least the threshold E_th sheds `pieces_per_event` pieces
   (at most `max_events_per_element` times), and its accumulator and peak restart from zero. The
   piece sizes follow Rosin-Rammler, P(size < d) = 1 - exp(-(d / d_c)^m), sampled by inverting it,
-  d = d_c (-ln(1 - u))^(1/m), with d_c = f_max 2r (E_th / E)^a: more energy, finer debris
-  (a = 1: Rittinger's law). Sizes are clamped to [f_min, f_max] x 2r. Each piece is drawn as its
+  d = d_c (-ln(1 - u))^(1/m), with d_c = f_c 2r (E_th / E)^a: more energy, finer debris
+  (a = 1: Rittinger's law). Sizes are clamped to [f_min 2r, 2r] (no chip is larger than its element). Each piece is drawn as its
   element's Voronoi cell scaled by size / 2r. It starts inside its element with the element's
   velocity plus a random direction at the speed that gives the pieces `kinetic_fraction` of E,
   and a random spin.
@@ -46,8 +46,8 @@ CONTACT_RADIUS = 0.7  # a piece touches the floor at this x its size / 2 (a cell
 def characteristic_size(energy_j, spec, diameter_m: float):
     """d_c of the Rosin-Rammler distribution for a released energy (numpy; what the kernel uses)."""
     e = np.maximum(np.asarray(energy_j, dtype=np.float64), 1e-300)
-    d_c = spec.max_size_fraction * diameter_m * (spec.energy_threshold_j / e) ** spec.size_energy_exponent
-    return np.clip(d_c, spec.min_size_fraction * diameter_m, spec.max_size_fraction * diameter_m)
+    d_c = spec.characteristic_size_fraction * diameter_m * (spec.energy_threshold_j / e) ** spec.size_energy_exponent
+    return np.maximum(d_c, spec.min_size_fraction * diameter_m)
 
 
 def rosin_rammler_cdf(d, d_c, m):
@@ -214,14 +214,14 @@ class Debris:
             energy = self._delivered(i)
             if energy >= e_th and self.elem_events[i] < sp.max_events_per_element:
                 key = _hash(ti.u32(self.seed) ^ _hash(ti.u32(i) * ti.u32(0x27D4EB2F) + ti.u32(self.elem_events[i])))
-                d_c = sp.max_size_fraction * d * (e_th / energy) ** sp.size_energy_exponent
-                d_c = ti.min(ti.max(d_c, sp.min_size_fraction * d), sp.max_size_fraction * d)
+                d_c = ti.max(sp.characteristic_size_fraction * d * (e_th / energy) ** sp.size_energy_exponent,
+                             sp.min_size_fraction * d)
                 first = self.count[None]
                 volume = 0.0
                 for k in range(sp.pieces_per_event):  # Rosin-Rammler sizes by inverting its CDF
                     u = _uniform(key, 8 * k)
                     size = d_c * (-ti.log(1.0 - u)) ** (1.0 / sp.rosin_rammler_shape)
-                    size = ti.min(ti.max(size, sp.min_size_fraction * d), sp.max_size_fraction * d)
+                    size = ti.min(ti.max(size, sp.min_size_fraction * d), d)  # no chip larger than its element
                     slot = (first + k) % self.cap
                     self.scale[slot] = size / d
                     volume += size ** 3

@@ -123,7 +123,7 @@ class DebrisSpec:
     plus half the stored energy of each of its bonds that breaks) reaches `energy_threshold_j`, it sheds
     `pieces_per_event` debris, each a scaled copy of its own Voronoi cell. Sizes follow the
     Rosin-Rammler distribution P(size < d) = 1 - exp(-(d / d_c)^m) with the characteristic size
-    d_c = max_size_fraction x 2r x (E_threshold / E)^size_energy_exponent: more energy, finer debris
+    d_c = characteristic_size_fraction x 2r x (E_threshold / E)^size_energy_exponent: more energy, finer debris
     (exponent 1 is Rittinger's law: new surface, hence 1 / size, in proportion to the energy).
     Debris fly ballistically under gravity, bounce on the floor and come to rest there. They do not
     act on the elements (visual only; their mass is not taken from the wall). Off by default: then
@@ -135,7 +135,7 @@ class DebrisSpec:
     max_events_per_element: int = param(2, "", "how many times one element may shed debris", lo=1, hi=1000)
     rosin_rammler_shape: float = param(1.2, "", "uniformity exponent m of the Rosin-Rammler size distribution (crushed rock: about 0.7-1.5; large m: sizes close to d_c)", lo=0.0, lo_open=True)
     size_energy_exponent: float = param(1.0, "", "d_c falls as (E_threshold / E)^this with the released energy E (1: Rittinger's law; 0: d_c independent of the energy)", lo=0.0)
-    max_size_fraction: float = param(0.35, "", "characteristic size d_c at the threshold energy, and the largest debris size, as a fraction of the element diameter 2r", lo=0.0, lo_open=True, hi=1.0)
+    characteristic_size_fraction: float = param(0.3, "", "Rosin-Rammler characteristic size d_c at the threshold energy, as a fraction of the element diameter 2r (no piece is larger than its element)", lo=0.0, lo_open=True, hi=1.0)
     min_size_fraction: float = param(0.05, "", "smallest debris size, as a fraction of the element diameter (finer debris are drawn at this size)", lo=0.0, lo_open=True, hi=1.0)
     kinetic_fraction: float = param(0.05, "", "fraction of the released energy that becomes the debris' kinetic energy (relative to their element)", lo=0.0, hi=1.0)
     max_speed_m_s: float = param(6.0, "m/s", "cap on a debris piece's speed relative to its element", lo=0.0)
@@ -303,9 +303,9 @@ def validate_scene(scene: Scene, source: str = "<scene>") -> Scene:
             raise SceneError(f"has {len(scene.bonds.strength)} entries but there are {len(pairs)} pairs", source, "bonds.strength")
         if np.any(pairs < 0) or np.any(pairs >= n) or np.any(pairs[:, 0] == pairs[:, 1]) or np.any(pairs != np.round(pairs)):
             raise SceneError(f"every pair must name two different elements in 0..{n - 1}", source, "bonds.pairs")
-    if scene.debris.min_size_fraction > scene.debris.max_size_fraction:
-        raise SceneError(f"{scene.debris.min_size_fraction} is larger than debris.max_size_fraction "
-                         f"({scene.debris.max_size_fraction})", source, "debris.min_size_fraction")
+    if scene.debris.min_size_fraction > scene.debris.characteristic_size_fraction:
+        raise SceneError(f"{scene.debris.min_size_fraction} is larger than debris.characteristic_size_fraction "
+                         f"({scene.debris.characteristic_size_fraction})", source, "debris.min_size_fraction")
     if scene.fracture.strategy == "binary" and not scene.fracture.map:
         raise SceneError("the binary strategy needs a brittleness map: set fracture.map", source, "fracture.strategy")
     if len(scene.shots) > scene.sim.max_balls:
