@@ -31,7 +31,7 @@ from sim.scene_file import load_scene
 from .run import apply_cli_overrides, build_simulation
 
 # kept here (not imported from app.render) so the command line can be built without importing Taichi
-COLOR_MODES = ("material", "fragment", "level", "strength")
+COLOR_MODES = ("material", "map", "fragment", "level", "strength")
 VIDEO_KINDS = {".mp4": "mp4", ".gif": "gif"}
 MP4_QUALITY = 8  # imageio's 0..10 scale (10: best)
 
@@ -62,6 +62,31 @@ def positive_float(text: str) -> float:
     if not value > 0 or value == float("inf"):
         raise argparse.ArgumentTypeError(f"{text!r} must be > 0")
     return value
+
+
+def vec3(text: str) -> tuple[float, float, float]:
+    """'x,y,z' -> three finite floats (an argparse type)."""
+    try:
+        values = tuple(float(p) for p in text.replace(" ", "").strip("[]()").split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not three numbers X,Y,Z") from None
+    if len(values) != 3 or not all(np.isfinite(values)):
+        raise argparse.ArgumentTypeError(f"{text!r} is not three finite numbers X,Y,Z")
+    return values
+
+
+def view_overrides(args) -> list[str]:
+    """The camera and debris flags as --set overrides (so they get the scene file's checks)."""
+    out = []
+    for flag, key in (("camera_position", "position_m"), ("camera_lookat", "lookat_m")):
+        value = getattr(args, flag, None)
+        if value is not None:
+            out += ['camera.framing="manual"', f"camera.{key}=[{', '.join(map(repr, value))}]"]
+    if getattr(args, "fov", None) is not None:
+        out.append(f"camera.fov_deg={float(args.fov)!r}")
+    if getattr(args, "debris", None) is not None:
+        out.append(f"debris.enabled={'true' if args.debris else 'false'}")
+    return out
 
 
 def output_kind(out: str) -> tuple[str, Path]:
@@ -128,6 +153,13 @@ class FrameWriter:
             writer.close()
 
 
+def _camera_summary(camera):
+    if camera is None:
+        return None
+    return {"position_m": list(camera.position), "lookat_m": list(camera.lookat), "up": list(camera.up),
+            "fov_deg": camera.fov_deg}
+
+
 def record_scene(args, on_frame=None, viewer=None) -> int:
     """Run the `record` command for parsed arguments (see app/cli.py); returns the exit code.
 
@@ -141,7 +173,7 @@ def record_scene(args, on_frame=None, viewer=None) -> int:
     if args.frames is not None and args.seconds is not None:
         raise SceneError("give --frames or --seconds, not both", "--seconds")
     kind, out = output_kind(args.out) if args.out else (None, None)
-    overrides = apply_cli_overrides(args)
+    overrides = view_overrides(args) + apply_cli_overrides(args)  # explicit --set wins
     if args.fps is not None:
         overrides.append(f"sim.frame_rate_hz={float(args.fps)!r}")
     scene = load_scene(args.scene, overrides)
@@ -215,6 +247,7 @@ def record_scene(args, on_frame=None, viewer=None) -> int:
     summary.update(completed=completed, build_time_s=build_s, scene_file=str(args.scene),
                    video_path=str(out), video_kind=kind, video_frames=written, video_fps=fps,
                    video_size=list(size), color_mode=getattr(viewer, "color_mode", args.color_mode),
+                   camera=_camera_summary(getattr(viewer, "camera", None)),
                    render_time_per_frame_s=render_s / written if written else None,
                    render_time_first_frame_s=first_render_s,
                    encode_time_per_frame_s=encode_s / written if written else None)

@@ -23,11 +23,13 @@ import taichi as ti
 
 from sim.quat import quat_rotate
 
-COLOR_MODES = ("material", "fragment", "level", "strength")
+COLOR_MODES = ("material", "map", "fragment", "level", "strength")
 
 STONE = np.array([0.60, 0.58, 0.55], dtype=np.float32)           # material mode base colour
 FRAGMENT_MAIN = np.array([170, 165, 155], dtype=np.float32) / 255  # fragment 0 (the largest), as app/pictures.py
 DEBRIS_SHADE = 0.8                                               # debris: their element's colour, darker
+MAP_HARD = np.array([0.47, 0.17, 0.12], dtype=np.float32)       # map mode: hard (black in the map) brick red
+MAP_BRITTLE = np.array([0.86, 0.83, 0.74], dtype=np.float32)    # ... brittle (white) pale sand
 NO_BONDS = np.array([0.45, 0.45, 0.45], dtype=np.float32)        # level/strength mode: an element without bonds
 # level/strength ramp from hard (strong, level 0) to brittle (weak, top level): dark blue -> teal -> yellow
 _RAMP = np.array([[0.16, 0.11, 0.42], [0.17, 0.40, 0.56], [0.13, 0.62, 0.53], [0.45, 0.80, 0.33], [0.99, 0.91, 0.14]],
@@ -61,6 +63,21 @@ class Camera:
         lookat = centre - np.array([0.0, 0.03 * size[1], 0.0])
         position = lookat + dist * np.array([0.0, math.sin(e), math.cos(e)])
         return cls(tuple(position.tolist()), tuple(lookat.tolist()), (0.0, 1.0, 0.0), fov_deg)
+
+    @classmethod
+    def for_model(cls, model, aspect: float = 16 / 9) -> "Camera":
+        """The scene's `[camera]`: manual as given, or auto framing of the wall box (of the
+        elements' bounding box for scenes without a wall)."""
+        spec = model.scene.camera
+        if spec.framing == "manual":
+            return cls(tuple(spec.position_m), tuple(spec.lookat_m), tuple(spec.up), spec.fov_deg)
+        if model.box_lo is not None:
+            lo, hi = model.box_lo, model.box_hi
+        else:
+            lo = model.elem_pos0.min(axis=0) - model.elem_radius
+            hi = model.elem_pos0.max(axis=0) + model.elem_radius
+        return cls.framing(lo, hi, aspect=aspect, fov_deg=spec.fov_deg, elevation_deg=spec.elevation_deg,
+                           margin=spec.margin)
 
     def basis(self):
         """(right, up, forward) unit vectors of the view."""
@@ -119,6 +136,17 @@ def cell_shade(n: int, amount: float = 0.08) -> np.ndarray:
     """(N,) brightness factors 1 +- amount from a hash of the element index: multiplied into a
     mode's colours (the viewers do, by default) so cells of one colour stay distinguishable."""
     return (1.0 - amount + 2.0 * amount * _hash01(np.arange(n) + 0x632BE5AB)).astype(np.float32)
+
+
+def map_colours(bmap, points, box_lo, box_hi, threshold: float = 0.5) -> np.ndarray:
+    """(N, 3) colours of points from a brittleness map on the wall's front face: the pixel's
+    hardness blends MAP_BRITTLE into MAP_HARD, and hard pixels (>= threshold) are fully MAP_HARD,
+    so the region that will stand reads at a glance; points off the face are brittle."""
+    from sim.brittleness import wall_face_uv
+    u, v = wall_face_uv(points, box_lo, box_hi)
+    h = bmap.hardness_at(u, v)
+    t = np.where(h >= threshold, 1.0, 0.6 * h)[:, None]
+    return ((1.0 - t) * MAP_BRITTLE + t * MAP_HARD).astype(np.float32)
 
 
 def fragment_palette(ids) -> np.ndarray:
@@ -180,6 +208,9 @@ def element_colours(sim, mode: str = "material") -> np.ndarray:
     """(N, 3) float32 RGB in [0, 1], one per element, for a colour mode of COLOR_MODES:
 
     - material: stone grey with a per-cell shade from a hash of the element index;
+    - map: the brittleness map projected on the wall's front face at each element's initial
+      position, hard (dark in the map) brick red to brittle pale sand; the hard region
+      (darkness >= fracture.map_threshold) at full strength; material colours without a map;
     - fragment: fragment id (connected components through intact bonds, `sim.fragments`) -> palette;
     - level: mean hierarchy level of the element's bonds (`state.bond_level`) over the top level
       (the grouping's H, or the highest level present if higher);
@@ -188,8 +219,10 @@ def element_colours(sim, mode: str = "material") -> np.ndarray:
     Reads the current bond table from the Taichi state (a few small copies)."""
     md, st = sim.model, sim.state
     n, m = md.n_elements, md.n_bonds
-    if mode == "material":
+    if mode == "material" or (mode == "map" and (getattr(sim, "map", None) is None or md.box_lo is None)):
         return material_colours(n)
+    if mode == "map":
+        return map_colours(sim.map, sim.initial_pos, md.box_lo, md.box_hi, sim.scene.fracture.map_threshold)
     if mode == "fragment":
         from sim.fragments import fragment_ids
         intact = st.bond_intact.to_numpy()[:m].astype(bool) if m else np.zeros(0, bool)

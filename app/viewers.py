@@ -87,8 +87,8 @@ def _ti():
 class OffscreenViewer:
     """GGUI rendering into a hidden window, read back as an (H, W, 3) uint8 image per frame.
 
-    size: (W, H) pixels. camera: a `Camera`; None frames the model's wall box (`Camera.framing`),
-    or uses `Camera()` (the default wall view) for scenes without a box. color_mode: one of
+    size: (W, H) pixels. camera: a `Camera`; None: the scene's `[camera]` (`Camera.for_model`:
+    auto framing of the wall box by default). color_mode: one of
     COLOR_MODES (may be changed between frames). cell_shading: multiply the fragment/level/strength
     colours by a per-cell brightness (`cell_shade`) so cells of one colour stay distinguishable
     (material mode has its own). floor: draw the floor quad (when the scene has a floor).
@@ -156,9 +156,8 @@ class OffscreenViewer:
             quad[:, [0, 2]] += c[[0, 2]]
             self._floor.from_numpy(quad.astype(np.float32))
             self._floor_normals.from_numpy(np.tile([0.0, 1.0, 0.0], (6, 1)).astype(np.float32))
-        if self.camera is None:
-            self.camera = (Camera.framing(md.box_lo, md.box_hi, aspect=self.size[0] / self.size[1])
-                           if md.box_lo is not None else Camera())
+        if self.camera is None:  # the scene's [camera]
+            self.camera = Camera.for_model(md, aspect=self.size[0] / self.size[1])
 
     # --- frames -------------------------------------------------------------------------------
     def begin(self) -> None:

@@ -67,11 +67,10 @@ class BrittlenessMap:
         """Fraction of the pixels that are hard."""
         return float(np.mean(self.hardness >= threshold))
 
-    def is_hard(self, u, v, threshold: float = 0.5) -> np.ndarray:
-        """Whether face point (u, v) lies on a hard pixel (nearest-pixel lookup); outside [0, 1] -> False.
-
-        u runs left -> right and v bottom -> top of the wall face; u and v broadcast together.
-        """
+    def hardness_at(self, u, v) -> np.ndarray:
+        """Hardness (0..1) of the pixel under face point (u, v) (nearest pixel); 0 (brittle)
+        outside [0, 1]. u runs left -> right and v bottom -> top of the wall face; u and v
+        broadcast together."""
         u, v = np.broadcast_arrays(np.asarray(u, dtype=np.float64), np.asarray(v, dtype=np.float64))
         rows_n, cols_n = self.hardness.shape
         inside = (u >= 0.0) & (u <= 1.0) & (v >= 0.0) & (v <= 1.0)   # False for NaN
@@ -79,7 +78,13 @@ class BrittlenessMap:
         vv = np.where(inside, v, 0.0)
         col = np.minimum((uu * cols_n).astype(np.int64), cols_n - 1)
         row = rows_n - 1 - np.minimum((vv * rows_n).astype(np.int64), rows_n - 1)
-        return inside & (self.hardness[row, col] >= threshold)
+        return np.where(inside, self.hardness[row, col], 0.0)
+
+    def is_hard(self, u, v, threshold: float = 0.5) -> np.ndarray:
+        """Whether face point (u, v) lies on a hard pixel (see `hardness_at`); outside [0, 1] -> False."""
+        u, v = np.broadcast_arrays(np.asarray(u, dtype=np.float64), np.asarray(v, dtype=np.float64))
+        inside = (u >= 0.0) & (u <= 1.0) & (v >= 0.0) & (v <= 1.0)
+        return inside & (self.hardness_at(u, v) >= threshold)
 
 
 def map_from_array(array, source: str = "<array>") -> BrittlenessMap:

@@ -147,6 +147,19 @@ class DebrisSpec:
 
 
 @dataclass
+class CameraSpec:
+    """Where renders look from (`shatterbox record`, the app's start view). Rendering lives in app/;
+    this is only the description. auto frames the wall box from the front, a little above it."""
+    framing: str = param("auto", "", "auto: frame the wall (or the elements) from +z, elevation_deg above, with margin to spare; manual: position_m, lookat_m and up", choices=("auto", "manual"))
+    position_m: tuple = param((0.0, 1.125, 1.405), "m", "camera position (manual framing)")
+    lookat_m: tuple = param((0.0, 0.47, 0.0), "m", "point the camera looks at (manual framing)")
+    up: tuple = param((0.0, 1.0, 0.0), "", "up direction of the view (manual framing)")
+    fov_deg: float = param(45.0, "deg", "vertical field of view", lo=1.0, hi=170.0)
+    elevation_deg: float = param(25.0, "deg", "auto framing: how far above the wall's centre the camera looks down from", lo=-89.0, hi=89.0)
+    margin: float = param(1.25, "", "auto framing: the wall fills 1 / margin of the view", lo=0.1, hi=100.0)
+
+
+@dataclass
 class SimSpec:
     """Time stepping, backend and run length."""
     dt_s: float = param(2.5e-5, "s", "requested time step; rounded down so a frame is a whole number of steps", lo=0.0, lo_open=True)
@@ -170,6 +183,7 @@ class Scene:
     floor: FloorSpec = field(default_factory=FloorSpec)
     fracture: FractureSpec = field(default_factory=FractureSpec)
     debris: DebrisSpec = field(default_factory=DebrisSpec)
+    camera: CameraSpec = field(default_factory=CameraSpec)
     shots: list = field(default_factory=list)
     sim: SimSpec = field(default_factory=SimSpec)
     name: str = "scene"
@@ -192,7 +206,8 @@ class Scene:
 
 SECTIONS = {
     "wall": WallSpec, "elements": ElementsSpec, "bonds": BondSpec, "material": MaterialSpec,
-    "floor": FloorSpec, "fracture": FractureSpec, "debris": DebrisSpec, "sim": SimSpec,
+    "floor": FloorSpec, "fracture": FractureSpec, "debris": DebrisSpec, "camera": CameraSpec,
+    "sim": SimSpec,
 }
 
 
@@ -282,7 +297,8 @@ def validate_scene(scene: Scene, source: str = "<scene>") -> Scene:
     if scene.wall is not None and scene.elements is not None:
         raise SceneError("give either [wall] or [elements], not both", source, "elements")
     specs = [("sim", scene.sim), ("material", scene.material), ("floor", scene.floor), ("bonds", scene.bonds),
-             ("fracture", scene.fracture), ("debris", scene.debris)]
+             ("fracture", scene.fracture), ("debris", scene.debris),
+             ("camera", scene.camera)]
     specs += [("wall", scene.wall)] if scene.wall is not None else [("elements", scene.elements)]
     specs += [(f"shots[{i}]", s) for i, s in enumerate(scene.shots)]
     for section, spec in specs:  # the Python API path gets the same checks as scene files

@@ -146,3 +146,16 @@ def test_cli_colour_modes_match_the_renderer():
     from app.record import COLOR_MODES
     from app.render import COLOR_MODES as RENDER_MODES
     assert COLOR_MODES == RENDER_MODES
+
+
+def test_camera_and_debris_flags(offscreen, scene_file, tmp_path):
+    out = tmp_path / "view.mp4"
+    proc = record(scene_file, "--frames", 2, "--size", f"{W}x{H}", "--out", out, "--quiet", "--debris",
+                  "--camera-position", "0.5,0.4,1.2", "--camera-lookat", "0,0.15,0", "--fov", "30")
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads((tmp_path / "view.json").read_text())
+    assert summary["camera"] == {"position_m": [0.5, 0.4, 1.2], "lookat_m": [0.0, 0.15, 0.0], "up": [0.0, 1.0, 0.0],
+                                 "fov_deg": 30.0}
+    assert summary["debris_enabled"] is True
+    bad = record(scene_file, "--camera-position", "1,2", "--out", tmp_path / "x.mp4")
+    assert bad.returncode == 2 and "X,Y,Z" in bad.stderr

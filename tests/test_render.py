@@ -11,8 +11,8 @@ import pytest
 
 from sim import BondSpec, ElementsSpec, FloorSpec, Scene, WallSpec, build_model
 
-from app.render import (FRAGMENT_MAIN, NO_BONDS, STONE, Camera, CellMesh, cell_triangle_normals, element_colours,
-                        fragment_palette, inflated_vertices, quat_to_matrix, ramp)
+from app.render import (FRAGMENT_MAIN, MAP_BRITTLE, MAP_HARD, NO_BONDS, STONE, Camera, CellMesh, cell_triangle_normals,
+                        element_colours, fragment_palette, inflated_vertices, map_colours, quat_to_matrix, ramp)
 from app.viewers import BACKGROUND, NullViewer, OffscreenViewer
 
 from conftest import precision_for, require_offscreen
@@ -171,6 +171,31 @@ def test_colour_modes_for_a_hand_made_split(row_sim):
     with pytest.raises(ValueError, match="with_cells=True"):
         CellMesh(sim.model.cells)  # explicit elements have no cells
     sim.reset()
+
+
+def test_map_colours_paint_the_hard_region():
+    from sim.brittleness import map_from_array
+    dark_left = np.zeros((4, 8))  # image values: black (hard) on the left half
+    dark_left[:, 4:] = 0.75       # the right half light grey: hardness 0.25, brittle
+    bmap = map_from_array(dark_left)
+    lo, hi = np.array([-0.5, 0.0, -0.04]), np.array([0.5, 1.0, 0.04])
+    pts = np.array([[-0.3, 0.5, 0.0], [0.3, 0.5, 0.0], [0.3, 1.5, 0.0]])  # hard, brittle, off the face
+    c = map_colours(bmap, pts, lo, hi, threshold=0.5)
+    np.testing.assert_allclose(c[0], MAP_HARD, atol=1e-6)
+    np.testing.assert_allclose(c[1], 0.85 * MAP_BRITTLE + 0.15 * MAP_HARD, atol=1e-6)
+    np.testing.assert_allclose(c[2], MAP_BRITTLE, atol=1e-6)
+
+
+def test_camera_from_the_scene(wall_model):
+    import dataclasses
+    auto = Camera.for_model(wall_model, aspect=16 / 9)
+    framed = Camera.framing(wall_model.box_lo, wall_model.box_hi, aspect=16 / 9)
+    assert auto == framed
+    scene = dataclasses.replace(wall_model.scene)
+    scene.camera = dataclasses.replace(scene.camera, framing="manual", position_m=(1.0, 2.0, 3.0),
+                                       lookat_m=(0.0, 0.5, 0.0), fov_deg=30.0)
+    manual = Camera.for_model(dataclasses.replace(wall_model, scene=scene))
+    assert manual == Camera((1.0, 2.0, 3.0), (0.0, 0.5, 0.0), (0.0, 1.0, 0.0), 30.0)
 
 
 # --- the offscreen render ---------------------------------------------------------------------
