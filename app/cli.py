@@ -4,6 +4,7 @@
                    [--set key=value ...] [--summary out.json] [--state out.npz] [--trajectory traj.npz]
     shatterbox record SCENE.toml [--frames N | --seconds S] [--fps F] [--size WxH] [--out OUT.mp4|.gif|DIR/]
                    [--color-mode material|fragment|level|strength] [--arch ...] [--precision ...] [--set ...]
+    shatterbox batch BATCH.toml [--jobs N] [--out DIR] [--quiet]
 
 Exit codes: 0 success, 2 bad input (scene file, flags), 1 a failure during the run, 130 Ctrl-C.
 """
@@ -68,6 +69,21 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument("--color-mode", choices=COLOR_MODES, default="material",
                      help="element colours (default: material)")
     rec.set_defaults(handler=_cmd_record)
+
+    from app.batch import positive_int
+    bat = sub.add_parser("batch", help="record many runs (scenes, maps, parameter sweeps) from a batch file, "
+                                       "with a contact sheet and a summary table",
+                         description="Record every run of a TOML batch file (see docs/batch.md), each in its own "
+                                     "process, then write <out>/contact_sheet.png (the final frames in a grid) and "
+                                     "<out>/summary.csv and summary.json (one row per run). Exit code 1 when a run "
+                                     "failed; the others still run.")
+    bat.add_argument("batch", help="TOML batch file, e.g. scenes/batch_maps.toml")
+    bat.add_argument("--jobs", type=positive_int, default=1, metavar="N",
+                     help="runs at once (default: 1); each gets cpu_count // N CPU threads")
+    bat.add_argument("--out", metavar="DIR", default=None,
+                     help="output folder (default: the batch file's out, else recordings/<batch name>/)")
+    bat.add_argument("--quiet", action="store_true", help="no progress bar")
+    bat.set_defaults(handler=_cmd_batch)
     return parser
 
 
@@ -79,6 +95,11 @@ def _cmd_run(args) -> int:
 def _cmd_record(args) -> int:
     from app.record import record_scene
     return record_scene(args)
+
+
+def _cmd_batch(args) -> int:
+    from app.batch import batch_command
+    return batch_command(args)
 
 
 def main(argv=None) -> int:
