@@ -99,9 +99,11 @@ class OffscreenViewer:
     convert (to uint8).
     """
 
+    show_window = False  # WindowViewer shows it
+
     def __init__(self, size=(1280, 720), camera: Optional[Camera] = None, color_mode: str = "material",
                  background=BACKGROUND, floor: bool = True, floor_size_m: float = 20.0, cell_shading: bool = True,
-                 inflate_m: float = 2e-4):
+                 inflate_m: float = 2e-4, title: str = "Shatterbox"):
         if color_mode not in COLOR_MODES:
             raise ValueError(f"colour mode {color_mode!r} is not one of {', '.join(COLOR_MODES)}")
         self.size = (int(size[0]), int(size[1]))
@@ -112,6 +114,7 @@ class OffscreenViewer:
         self.floor_size_m = float(floor_size_m)
         self.cell_shading = cell_shading
         self.inflate_m = float(inflate_m)
+        self.title = title
         self.timings: dict = {}
         self._window = None
         self._model = None
@@ -125,7 +128,7 @@ class OffscreenViewer:
         if current_arch() is None:
             raise RuntimeError("Taichi is not initialised: make the Simulation before drawing it")
         try:
-            self._window = ti.ui.Window("Shatterbox", self.size, vsync=False, show_window=False)
+            self._window = ti.ui.Window(self.title, self.size, vsync=False, show_window=self.show_window)
         except Exception as exc:  # noqa: BLE001  (GGUI raises plain RuntimeError/Exception)
             raise RuntimeError(f"{NO_VULKAN}: {exc}") from exc
         self._canvas = self._window.get_canvas()
@@ -259,6 +262,26 @@ class OffscreenViewer:
 
     def __exit__(self, *exc):
         self.close()
+
+
+class WindowViewer(OffscreenViewer):
+    """The same drawing in a visible GGUI window (the sandbox app): `open()` it, then per frame
+    `begin()`, `draw(sim)`, draw any GUI on `window.get_gui()`, and `show()`."""
+
+    show_window = True
+
+    def open(self):
+        if self._window is None:
+            self._open()
+        return self._window
+
+    @property
+    def window(self):
+        return self._window
+
+    def show(self):
+        self._window.show()
+        self._drawn = False
 
 
 def save_png(image: np.ndarray, path) -> None:

@@ -167,11 +167,15 @@ class Simulation:
         self.last_regroup_s = time.perf_counter() - t0
         return self.grouping
 
-    def fire(self, position, velocity, radius_m: float = 0.08, density_kg_m3: float = 7800.0) -> int:
-        """Launch a ball now from a free slot; returns the slot, or -1 when all slots are used."""
+    def fire(self, position, velocity, radius_m: float = 0.08, density_kg_m3: float = 7800.0,
+             recycle: bool = False) -> int:
+        """Launch a ball now from a free slot; returns the slot, or -1 when all slots are used
+        (with recycle=True the oldest slot is reused instead)."""
         slot = self.state.shots_used
         if slot >= self.state.n_balls:
-            return -1
+            if not recycle:
+                return -1
+            slot = slot % self.state.n_balls
         mass = density_kg_m3 * 4.0 / 3.0 * np.pi * radius_m ** 3
         self.state.ball_pos[slot] = list(map(float, position))
         self.state.ball_vel[slot] = list(map(float, velocity))
@@ -179,8 +183,40 @@ class Simulation:
         self.state.ball_inv_mass[slot] = 1.0 / mass
         self.state.ball_inv_inertia[slot] = 1.0 / (0.4 * mass * radius_m ** 2)
         self.state.ball_launch_time[slot] = self.time_s
+        self.state.ball_active[slot] = 0  # the step launches it (a recycled slot starts afresh)
+        self.state.ball_omega[slot] = [0.0, 0.0, 0.0]
         self.state.shots_used += 1
         return slot
+
+    def clear_balls(self):
+        """Remove every ball, flying or due (the scripted shots too, until `play_shots` or `reset`)."""
+        self.state.ball_active.fill(0)
+        self.state.ball_launch_time.fill(np.inf)
+        self.state.shots_used = 0
+        self.solver.invalidate()
+
+    def play_shots(self):
+        """Fire the scene's scripted shots again, their times counted from now (balls in their
+        slots are replaced)."""
+        from .model import shot_arrays
+        shots, k = shot_arrays(self.scene), len(self.scene.shots)
+        st, now = self.state, self.time_s
+        for slot in range(k):
+            st.ball_active[slot] = 0
+            st.ball_pos[slot] = shots["pos"][slot].tolist()
+            st.ball_vel[slot] = shots["vel"][slot].tolist()
+            st.ball_omega[slot] = [0.0, 0.0, 0.0]
+            st.ball_quat[slot] = [1.0, 0.0, 0.0, 0.0]
+            st.ball_radius[slot] = float(shots["radius"][slot])
+            st.ball_inv_mass[slot] = 1.0 / float(shots["mass"][slot])
+            st.ball_inv_inertia[slot] = 1.0 / float(shots["inertia"][slot])
+            st.ball_launch_time[slot] = now + float(shots["launch_time"][slot])
+        st.shots_used = max(st.shots_used, k)
+        self.solver.invalidate()
+
+    def set_gravity(self, gravity_m_s2):
+        """Change gravity while running (a 0-D field: no recompilation)."""
+        self.state.gravity[None] = list(map(float, gravity_m_s2))
 
     def _sync(self):
         import taichi as ti

@@ -1,0 +1,181 @@
+"""The real app window under Xvfb, driven with xdotool: a paint stroke regroups without moving any
+element, a click on the wall fires a ball that breaks it, the record toggle writes a playable MP4,
+a screenshot shows the wall and the panel, Esc quits cleanly.
+
+Needs Xvfb, xdotool and Vulkan (Debian: xvfb xdotool mesa-vulkan-drivers); skipped without them,
+failed instead when SHATTERBOX_REQUIRE_APP=1 (CI sets it).
+"""
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from conftest import ROOT, SCENES, require_offscreen
+
+W, H = 960, 540
+
+
+def _require(tool):
+    if shutil.which(tool) is None:
+        if os.environ.get("SHATTERBOX_REQUIRE_APP") == "1":
+            pytest.fail(f"{tool} is not installed (apt-get install xvfb xdotool)")
+        pytest.skip(f"{tool} is not installed")
+
+
+@pytest.fixture(scope="module")
+def display():
+    _require("Xvfb")
+    _require("xdotool")
+    require_offscreen()
+    read, write = os.pipe()
+    xvfb = subprocess.Popen(["Xvfb", "-displayfd", str(write), "-screen", "0", "1280x800x24", "-nolisten", "tcp"],
+                            pass_fds=(write,), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    os.close(write)
+    number = b""
+    while not number.endswith(b"\n"):  # Xvfb writes the display number once it accepts clients
+        chunk = os.read(read, 16)
+        if not chunk:
+            pytest.fail("Xvfb did not start")
+        number += chunk
+    yield f":{number.decode().strip()}"
+    xvfb.terminate()  # the pipe stays open until here: Xvfb exits if it cannot write to it
+    xvfb.wait(timeout=10)
+    os.close(read)
+
+
+class App:
+    """One app process on the virtual display, and xdotool to drive it."""
+
+    def __init__(self, display, tmp_path):
+        self.env = {**os.environ, "DISPLAY": display}
+        self.status_path = tmp_path / "status.json"
+        self.out = tmp_path / "out"
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "app.cli", "app", str(SCENES / "app_wall.toml"), "--paused", "--size", f"{W}x{H}",
+             "--status-file", str(self.status_path), "--out-dir", str(self.out)],
+            cwd=ROOT, env=self.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        self.wait_for(lambda s: s["frame"] >= 5, timeout=240)
+        self.origin = self._window_origin()
+
+    def _window_origin(self):
+        wid = self.xdo("search", "--sync", "--name", "Shatterbox").split()[0]
+        geometry = self.xdo("getwindowgeometry", wid)
+        x, y = geometry.split("Position:")[1].split("(")[0].strip().split(",")
+        return int(x), int(y)
+
+    def xdo(self, *args) -> str:
+        return subprocess.run(["xdotool", *args], env=self.env, capture_output=True, text=True, timeout=30,
+                              check=True).stdout
+
+    def status(self) -> dict:
+        return json.loads(self.status_path.read_text())
+
+    def wait_for(self, condition, timeout=60.0) -> dict:
+        end = time.time() + timeout
+        while time.time() < end:
+            if self.proc.poll() is not None:
+                raise AssertionError(f"the app exited ({self.proc.returncode}):\n{self.proc.stdout.read()}")
+            try:
+                s = self.status()
+                if condition(s):
+                    return s
+            except (OSError, ValueError):
+                pass
+            time.sleep(0.2)
+        raise AssertionError(f"timed out; last status: {self.status() if self.status_path.exists() else None}")
+
+    def move(self, x, y):
+        self.xdo("mousemove", str(self.origin[0] + int(x)), str(self.origin[1] + int(y)))
+
+    def key(self, name, settle=0.6):
+        frame = self.status()["frame"]
+        self.xdo("key", name)
+        self.wait_for(lambda s: s["frame"] > frame + 2)  # the window has seen it
+        time.sleep(settle)
+
+    def close(self):
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(timeout=10)
+
+
+@pytest.fixture(scope="module")
+def app(display, tmp_path_factory):
+    a = App(display, tmp_path_factory.mktemp("app"))
+    yield a
+    a.close()
+
+
+def wall_centre_pixel(app):
+    """The front face's centre in window pixels, from the app's own camera."""
+    from app.render import Camera
+    from sim import load_scene
+    from sim.model import build_model
+    md = build_model(load_scene(SCENES / "app_wall.toml"), with_cells=False)
+    cam = Camera.for_model(md, aspect=W / H)
+    centre = [0.5 * (md.box_lo[0] + md.box_hi[0]), 0.5 * (md.box_lo[1] + md.box_hi[1]), md.box_hi[2]]
+    return cam.project([centre], (W, H))[0]
+
+
+def test_screenshot_shows_the_wall_and_the_panel(app):
+    app.move(W - 20, 20)
+    app.key("s")
+    shot = app.wait_for(lambda s: s["last_screenshot"])["last_screenshot"]
+    from PIL import Image
+    img = np.asarray(Image.open(shot).convert("RGB")).astype(float)
+    assert img.shape == (H, W, 3)
+    cx, cy = wall_centre_pixel(app)
+    wall = img[int(cy) - 60:int(cy) + 60, int(cx) - 80:int(cx) + 80]
+    assert wall.std(axis=(0, 1)).min() > 8 and 80 < wall.mean() < 220  # lit stone cells, not background
+    panel = img[40:H - 40, 5:int(0.25 * W)]
+    assert panel.std() > 20  # text and widgets on the panel
+
+
+def test_paint_stroke_regroups_without_moving_elements(app):
+    before = app.status()
+    cx, cy = wall_centre_pixel(app)
+    app.move(cx, cy)
+    app.key("p")
+    app.xdo("mousedown", "1")
+    for dx in range(-60, 61, 20):
+        app.move(cx + dx, cy)
+        time.sleep(0.1)
+    app.xdo("mouseup", "1")
+    after = app.wait_for(lambda s: s["regroups"] > before["regroups"])
+    assert after["map_version"] > before["map_version"] and after["hard_fraction"] > 0.01
+    assert after["bond_levels_sha1"] != before["bond_levels_sha1"]
+    assert after["positions_sha1"] == before["positions_sha1"]  # no element moved
+    assert after["color_mode"] == "map" and after["paused"]
+
+
+def test_click_fires_a_ball_that_breaks_the_wall_while_recording(app):
+    cx, cy = wall_centre_pixel(app)
+    app.move(cx + 50, cy - 40)
+    app.key("f")
+    app.key("v")  # start recording
+    app.key("space")
+    assert app.wait_for(lambda s: s["recording"] and not s["paused"])
+    app.xdo("click", "1")
+    broken = app.wait_for(lambda s: s["balls_fired"] == 1 and s["bonds_broken"] > 20, timeout=120)
+    frames = broken["sim_frames"]
+    app.wait_for(lambda s: s["sim_frames"] >= frames + 3, timeout=120)
+    app.key("v")  # stop: the file is closed
+    rec = app.wait_for(lambda s: s["last_recording"])["last_recording"]
+    import imageio.v2 as iio
+    reader = iio.get_reader(rec["path"])
+    try:
+        video = [np.asarray(f) for f in reader]
+    finally:
+        reader.close()
+    assert len(video) == rec["frames"] >= 3 and video[0].shape == (720, 1280, 3)
+
+
+def test_escape_quits_cleanly(app):
+    app.xdo("key", "Escape")
+    assert app.proc.wait(timeout=60) == 0
+    s = app.status()
+    assert s["last_recording"] is not None
