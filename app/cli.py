@@ -3,7 +3,8 @@
     shatterbox run SCENE.toml [--frames N] [--arch cpu|gpu|cuda|vulkan] [--precision f32|f64]
                    [--set key=value ...] [--summary out.json] [--state out.npz] [--trajectory traj.npz]
     shatterbox record SCENE.toml [--frames N | --seconds S] [--fps F] [--size WxH] [--out OUT.mp4|.gif|DIR/]
-                   [--color-mode material|fragment|level|strength] [--arch ...] [--precision ...] [--set ...]
+                   [--color-mode material|map|fragment|level|strength] [--camera-position X,Y,Z]
+                   [--camera-lookat X,Y,Z] [--fov DEG] [--debris|--no-debris] [--arch ...] [--set ...]
     shatterbox batch BATCH.toml [--jobs N] [--out DIR] [--quiet]
 
 Exit codes: 0 success, 2 bad input (scene file, flags), 1 a failure during the run, 130 Ctrl-C.
@@ -50,7 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="write positions and orientations of every element and ball at every frame")
     run.set_defaults(handler=_cmd_run)
 
-    from app.record import COLOR_MODES, parse_size, positive_float
+    from app.record import COLOR_MODES, parse_size, positive_float, vec3
     rec = sub.add_parser("record", help="simulate a scene and render every frame offscreen into MP4, GIF or PNG frames",
                          description="Simulate a scene and render each simulated frame offscreen (GGUI, software "
                                      "Vulkan works) into a video: one video frame per simulated frame of 1/FPS s. "
@@ -67,7 +68,17 @@ def build_parser() -> argparse.ArgumentParser:
                      help="output: .mp4 (H.264), .gif, or a folder of PNG frames (no extension, or a trailing '/'); "
                           "default: recordings/<scene name>.mp4")
     rec.add_argument("--color-mode", choices=COLOR_MODES, default="material",
-                     help="element colours (default: material)")
+                     help="element colours: material (stone), map (the brittleness map on the wall), fragment, "
+                          "level (bond hierarchy level), strength (p_i) (default: material)")
+    rec.add_argument("--camera-position", type=vec3, default=None, metavar="X,Y,Z",
+                     help="camera position in m (sets camera.framing=manual; default: the scene's [camera], "
+                          "auto framing of the wall)")
+    rec.add_argument("--camera-lookat", type=vec3, default=None, metavar="X,Y,Z",
+                     help="point the camera looks at, in m (sets camera.framing=manual)")
+    rec.add_argument("--fov", type=positive_float, default=None, metavar="DEG",
+                     help="vertical field of view in degrees (camera.fov_deg)")
+    rec.add_argument("--debris", action=argparse.BooleanOptionalAction, default=None,
+                     help="fine debris on or off (debris.enabled; default: the scene's)")
     rec.set_defaults(handler=_cmd_record)
 
     from app.batch import positive_int
@@ -84,7 +95,32 @@ def build_parser() -> argparse.ArgumentParser:
                      help="output folder (default: the batch file's out, else recordings/<batch name>/)")
     bat.add_argument("--quiet", action="store_true", help="no progress bar")
     bat.set_defaults(handler=_cmd_batch)
+
+    from app.record import parse_size as _size
+    ap = sub.add_parser("app", help="the interactive sandbox: paint a brittleness map, regroup, fire balls, record",
+                        description="Open the interactive sandbox window (Taichi GGUI; needs a display and "
+                                    "Vulkan, software Vulkan works). Press H in the window for every key.")
+    ap.add_argument("scene", nargs="?", default=None, help="TOML scene file (default: scenes/default.toml)")
+    ap.add_argument("--map", metavar="IMG", default=None, help="brittleness map to start with (black = hard)")
+    ap.add_argument("--arch", choices=["cpu", "gpu", "cuda", "vulkan", "metal"], default=None,
+                    help="Taichi backend (default: the scene's sim.arch)")
+    ap.add_argument("--precision", choices=["f32", "f64"], default=None, help="floating-point precision")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
+                    help="override a scene value, as for run and record; repeatable")
+    ap.add_argument("--size", type=_size, default=(1280, 720), metavar="WxH", help="window size (default 1280x720)")
+    ap.add_argument("--out-dir", default="recordings", metavar="DIR",
+                    help="where recordings, screenshots and saved maps go (default: recordings/)")
+    ap.add_argument("--maps-dir", default="maps", metavar="DIR", help="maps offered on keys 1-9 (default: maps/)")
+    ap.add_argument("--paused", action="store_true", help="start paused")
+    ap.add_argument("--status-file", metavar="JSON", default=None,
+                    help="keep writing the on-screen status (and checksums) to this JSON file (for scripts)")
+    ap.set_defaults(handler=_cmd_app)
     return parser
+
+
+def _cmd_app(args) -> int:
+    from app.sandbox import app_command
+    return app_command(args)
 
 
 def _cmd_run(args) -> int:

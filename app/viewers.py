@@ -34,6 +34,10 @@ AMBIENT = (0.35, 0.35, 0.35)
 LIGHT_POS = (-1.5, 1.8, 2.6)    # upper left, in front of the wall: front, top and side faces differ
 LIGHT_COLOUR = (0.75, 0.75, 0.75)
 
+# GGUI 1.7 on lavapipe intermittently dropped the wall from the second frame a window renders
+# (5 runs in 6 at 320 x 240); the first two renders of a model are done and thrown away
+WARMUP_RENDERS = 2
+
 NO_VULKAN = ("GGUI offscreen rendering needs a Vulkan driver (Debian: apt-get install mesa-vulkan-drivers "
              "libvulkan1 for the software one, lavapipe)")
 
@@ -146,6 +150,9 @@ class OffscreenViewer:
         if self.cells is None:  # explicit elements: spheres of the element radius
             self._elem_centres = ti.Vector.field(3, ti.f32, md.n_elements)
             self._elem_colours = ti.Vector.field(3, ti.f32, md.n_elements)
+        self._warmups = WARMUP_RENDERS
+        self._no_debris = ti.Vector.field(3, ti.f32, 3)
+        self._no_debris.from_numpy(np.array([[0.0, -1e3, 0.0]] * 3, np.float32))
         nb = sim.state.n_balls
         self._ball_centres = ti.Vector.field(3, ti.f32, nb)
         self._ball_radii = ti.field(ti.f32, nb)
@@ -180,7 +187,6 @@ class OffscreenViewer:
             if self.cell_shading and self.color_mode != "material":
                 colours = colours * cell_shade(len(colours))[:, None]
             self._colour_key = key
-        scene = self._scene
         if self.cells is not None:
             self.cells.update(st, colours)
         else:
@@ -189,36 +195,52 @@ class OffscreenViewer:
                 self._elem_colours.from_numpy(colours)
         active = st.ball_active.to_numpy().astype(bool)
         k = int(active.sum())
-        if k:
-            centres = np.zeros((st.n_balls, 3), np.float32)
-            radii = np.zeros(st.n_balls, np.float32)
-            centres[:k] = st.ball_pos.to_numpy()[active]
-            radii[:k] = st.ball_radius.to_numpy()[active]
-            self._ball_centres.from_numpy(centres)
-            self._ball_radii.from_numpy(radii)
+        centres = np.zeros((st.n_balls, 3), np.float32)
+        centres[:, 1] = -1e3  # unused slots: far below, radius 0
+        radii = np.zeros(st.n_balls, np.float32)
+        centres[:k] = st.ball_pos.to_numpy()[active]
+        radii[:k] = st.ball_radius.to_numpy()[active]
+        self._ball_centres.from_numpy(centres)
+        self._ball_radii.from_numpy(radii)
         debris_vertices = self._update_debris(sim)
         _ti().sync()
         t1 = time.perf_counter()
+        self._submit(sim, k, debris_vertices)
+        if self._warmups:  # see WARMUP_RENDERS
+            for _ in range(self._warmups):
+                self._window.get_image_buffer_as_numpy()
+                self._submit(sim, k, debris_vertices)
+            self._warmups = 0
+        self.timings = {"update": t1 - t0, "submit": time.perf_counter() - t1}
+        self._drawn = True
+
+    def _submit(self, sim, k: int, debris_vertices: int):
+        """Put this frame's draw calls into the GGUI scene and canvas."""
+        scene = self._scene
         self.camera.apply(self._ti_camera)
         scene.set_camera(self._ti_camera)
         scene.ambient_light(AMBIENT)
         scene.point_light(pos=LIGHT_POS, color=LIGHT_COLOUR)
+        # The same draw calls in the same order every frame, empty ones included: GGUI 1.7 reuses
+        # its renderables by call order, and a call appearing mid-run (the first ball, the first
+        # debris) intermittently dropped the wall or the floor from every later frame.
         if self.cells is not None:
             scene.mesh(self.cells.vertices, normals=self.cells.normals, per_vertex_color=self.cells.corner_colours)
         else:
             scene.particles(self._elem_centres, radius=float(sim.model.elem_radius), per_vertex_color=self._elem_colours)
-        if debris_vertices:
-            dm = self._debris_mesh
-            scene.mesh(dm.vertices, normals=dm.normals, per_vertex_color=dm.corner_colours, vertex_count=debris_vertices)
-        if k:
-            scene.particles(self._ball_centres, radius=0.05, color=BALL_COLOUR, per_vertex_radius=self._ball_radii,
-                            index_count=k)
         if self._floor is not None:
             scene.mesh(self._floor, normals=self._floor_normals, color=FLOOR_COLOUR)
+        if self.cells is not None:
+            if debris_vertices:
+                dm = self._debris_mesh
+                scene.mesh(dm.vertices, normals=dm.normals, per_vertex_color=dm.corner_colours,
+                           vertex_count=debris_vertices)
+            else:  # one degenerate triangle: nothing to see, but the call is there
+                scene.mesh(self._no_debris, normals=self._no_debris, color=FLOOR_COLOUR)
+        scene.particles(self._ball_centres, radius=0.05, color=BALL_COLOUR, per_vertex_radius=self._ball_radii,
+                        index_count=max(k, 1))
         self._canvas.set_background_color(self.background)
         self._canvas.scene(scene)
-        self.timings = {"update": t1 - t0, "submit": time.perf_counter() - t1}
-        self._drawn = True
 
     def _update_debris(self, sim) -> int:
         """Fill the debris buffer (scaled cell copies) when the simulation sheds debris; returns

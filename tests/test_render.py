@@ -257,3 +257,23 @@ def test_offscreen_render_shows_the_wall_where_the_camera_puts_it(wall_sim):
     finally:
         viewer.close()
         sim.reset()
+
+
+def test_every_frame_shows_the_wall(arch):
+    """GGUI 1.7 on lavapipe dropped the wall from a window's second render (3 runs in 4 with this
+    800-cell wall; not with 200 cells), and from every frame after a draw call first appeared (a
+    ball): every frame must show it (see WARMUP_RENDERS in app/viewers.py)."""
+    require_offscreen()
+    if arch != "cpu":
+        pytest.skip("one backend is enough")
+    from sim.simulation import Simulation
+    scene = Scene(wall=WallSpec(size_m=(1.0, 1.0, 0.08), elements=800, element_radius_m=0.0233, settle_s=0.0))
+    sim = Simulation(build_model(scene, with_cells=True))
+    viewer = OffscreenViewer(size=(320, 240), floor=False)
+    try:
+        for frame in range(4):
+            if frame == 2:
+                sim.fire([0.0, 0.5, 0.6], [0.0, 0.0, -1.0], radius_m=0.05)
+            _check_wall_coverage(viewer.render(sim), viewer.camera, sim.model.box_lo, sim.model.box_hi)
+    finally:
+        viewer.close()
