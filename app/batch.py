@@ -57,10 +57,9 @@ from pathlib import Path
 from typing import Optional
 
 from sim.scene import SceneError
-from sim.scene_file import load_scene, parse_override, tomllib
+from sim.scene_file import load_scene, parse_override, read_toml
 
-from .record import COLOR_MODES, output_kind, parse_size, positive_float, summary_path
-from .run import apply_cli_overrides
+from .record import COLOR_MODES, output_kind, parse_size, positive_float, record_overrides, summary_path
 
 FORMATS = ("mp4", "gif", "png")
 RESERVED_NAMES = {"summary", "contact_sheet"}  # the batch's own outputs
@@ -217,16 +216,7 @@ def load_batch(path, out=None) -> Batch:
     """Read and check a TOML batch file; `out` (a folder) replaces its [batch] out."""
     path = Path(path)
     source = str(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise SceneError("file not found", source) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SceneError(f"cannot read: {exc}", source) from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise SceneError(f"not valid TOML: {exc}", source) from None
+    data = read_toml(path)
     return batch_from_dict(data, source, base_dir=path.parent, out=out, default_name=path.stem)
 
 
@@ -428,12 +418,9 @@ def _message(exc: SceneError) -> str:
 def _run_scene_overrides(run: BatchRun, upto: Optional[int] = None) -> list:
     """The scene overrides `shatterbox record` will apply for this run (the first `upto` of the run's own)."""
     args = argparse.Namespace(map=str(run.map) if run.map else None, arch=run.setting("arch"),
-                              precision=run.setting("precision"),
+                              precision=run.setting("precision"), fps=run.setting("fps"),
                               overrides=[text for text, _ in run.overrides[:upto]])
-    overrides = apply_cli_overrides(args)
-    if run.setting("fps") is not None:
-        overrides.append(f"sim.frame_rate_hz={float(run.setting('fps'))!r}")
-    return overrides
+    return record_overrides(args)
 
 
 def _check_run_scene(run: BatchRun, source: str):

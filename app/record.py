@@ -89,6 +89,15 @@ def view_overrides(args) -> list[str]:
     return out
 
 
+def record_overrides(args) -> list[str]:
+    """Every scene override `record` applies for its flags, in order (explicit --set wins over the
+    view flags; --fps sets the simulated frame rate). `shatterbox batch` checks runs with it."""
+    overrides = view_overrides(args) + apply_cli_overrides(args)
+    if getattr(args, "fps", None) is not None:
+        overrides.append(f"sim.frame_rate_hz={float(args.fps)!r}")
+    return overrides
+
+
 def output_kind(out: str) -> tuple[str, Path]:
     """('mp4' | 'gif' | 'png', path) for an --out value; SceneError (exit 2) for other extensions."""
     path = Path(out)
@@ -173,10 +182,7 @@ def record_scene(args, on_frame=None, viewer=None) -> int:
     if args.frames is not None and args.seconds is not None:
         raise SceneError("give --frames or --seconds, not both", "--seconds")
     kind, out = output_kind(args.out) if args.out else (None, None)
-    overrides = view_overrides(args) + apply_cli_overrides(args)  # explicit --set wins
-    if args.fps is not None:
-        overrides.append(f"sim.frame_rate_hz={float(args.fps)!r}")
-    scene = load_scene(args.scene, overrides)
+    scene = load_scene(args.scene, record_overrides(args))
     fps = float(scene.sim.frame_rate_hz)
     if args.seconds is not None:
         frames = int(round(args.seconds * fps))

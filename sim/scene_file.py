@@ -86,21 +86,26 @@ def scene_from_dict(data: dict, source: str = "<scene>") -> Scene:
     return validate_scene(scene, source)
 
 
-def load_scene(path, overrides: list[str] | None = None) -> Scene:
-    """Read a TOML scene file; raises SceneError naming the file and key on any problem."""
-    path = Path(path)
+def read_toml(path) -> dict:
+    """A TOML file as a dict; SceneError naming the file when it is missing, unreadable or not TOML."""
     source = str(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = Path(path).read_text(encoding="utf-8")
     except FileNotFoundError:
         raise SceneError("file not found", source) from None
     except (OSError, UnicodeDecodeError) as exc:
         raise SceneError(f"cannot read: {exc}", source) from None
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise SceneError(f"not valid TOML: {exc}", source) from None
-    data = apply_overrides(data, overrides or [])
+
+
+def load_scene(path, overrides: list[str] | None = None) -> Scene:
+    """Read a TOML scene file; raises SceneError naming the file and key on any problem."""
+    path = Path(path)
+    source = str(path)
+    data = apply_overrides(read_toml(path), overrides or [])
     scene = scene_from_dict(data, source)
     if scene.fracture.map:  # a bad map is a bad scene: report it now, naming the key
         from .brittleness import MapError
