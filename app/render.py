@@ -182,12 +182,19 @@ def per_element_mean(n: int, bond_pairs: np.ndarray, values: np.ndarray):
 
 
 def level_colours(n: int, bond_pairs, bond_level, top_level: int | None = None) -> np.ndarray:
-    """Mean hierarchy level of each element's bonds over the top level, on the ramp (level 0, the
-    strongest: dark blue; the top level: yellow); elements without bonds grey."""
+    """Mean hierarchy level of each element's bonds on the ramp, stretched over the range the
+    elements span (lowest mean: dark blue, highest: yellow; `top_level` is the fallback scale
+    when every element has the same mean); elements without bonds grey. Stretching matters: with
+    H ~ 20 levels most elements average a few levels, which on a 0..H scale all look alike."""
     mean, count = per_element_mean(n, bond_pairs, bond_level)
-    top = int(top_level) if top_level is not None else (int(np.max(bond_level)) if len(bond_level) else 0)
-    out = ramp(np.nan_to_num(mean) / top if top > 0 else np.zeros(n))
-    out[count == 0] = NO_BONDS
+    have = count > 0
+    lo = float(np.min(mean[have])) if have.any() else 0.0
+    hi = float(np.max(mean[have])) if have.any() else 0.0
+    if hi <= lo:
+        lo, top = 0.0, int(top_level) if top_level is not None else (int(np.max(bond_level)) if len(bond_level) else 0)
+        hi = float(top)
+    out = ramp((np.nan_to_num(mean, nan=lo) - lo) / (hi - lo) if hi > lo else np.zeros(n))
+    out[~have] = NO_BONDS
     return out
 
 
@@ -212,8 +219,8 @@ def element_colours(sim, mode: str = "material") -> np.ndarray:
       position, hard (dark in the map) brick red to brittle pale sand; the hard region
       (darkness >= fracture.map_threshold) at full strength; material colours without a map;
     - fragment: fragment id (connected components through intact bonds, `sim.fragments`) -> palette;
-    - level: mean hierarchy level of the element's bonds (`state.bond_level`) over the top level
-      (the grouping's H, or the highest level present if higher);
+    - level: mean hierarchy level of the element's bonds (`state.bond_level`), stretched over the
+      range of the elements' means;
     - strength: mean log10 p_i of the element's bonds (`state.bond_strength`), between the weakest
       and strongest of p_H, p_0 and the current strengths.
     Reads the current bond table from the Taichi state (a few small copies)."""

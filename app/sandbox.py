@@ -117,6 +117,12 @@ class Sandbox:
         self.autosave_path = Path(autosave) if autosave else None
         self.viewer = WindowViewer(size=self.size, title=f"Shatterbox - {scene.name}")
         self.orbit = OrbitCamera.from_camera(Camera.for_model(md, aspect=self.size[0] / self.size[1]))
+        # frame the wall in the part of the window right of the panel: back off so it fits the
+        # narrower view, then move the eye left so the wall sits in the middle of what is free
+        free = 1.0 - PANEL[2]
+        self.orbit.zoom(1.0 / free ** 0.8)
+        self.orbit.pan(-0.5 * PANEL[2] * self.size[0] / self.size[1], 0.0)
+        self.orbit = OrbitCamera.from_camera(self.orbit.camera())  # "reset view" comes back here
         self.viewer.camera = self.orbit.camera()
         wall_w, wall_h = (md.box_hi - md.box_lo)[:2]
         self.canvas = (MapCanvas.from_map(self.sim.map, aspect=wall_w / wall_h) if self.sim.map is not None
@@ -347,7 +353,8 @@ class Sandbox:
             "positions_sha1": hashlib.sha1(np.ascontiguousarray(pos).tobytes()).hexdigest(),
             "bond_levels_sha1": hashlib.sha1(np.ascontiguousarray(levels).tobytes()).hexdigest(),
             "camera": {"target": list(map(float, self.orbit.target)), "yaw_deg": self.orbit.yaw_deg,
-                       "pitch_deg": self.orbit.pitch_deg, "distance_m": self.orbit.distance_m},
+                       "pitch_deg": self.orbit.pitch_deg, "distance_m": self.orbit.distance_m,
+                       "fov_deg": self.orbit.fov_deg},
             "paused": self.controls.paused, "mode": self.controls.mode, "color_mode": self.controls.color_mode,
             "debris": self.controls.debris_on, "gravity": self.controls.gravity_on,
             "recording": self.recorder is not None, "last_recording": self.last_recording,
