@@ -142,6 +142,9 @@ def draw(box, gui):
         if w.button("reset wall (R)"):
             box.reset()
         c.speed = w.slider_float("speed x real time", c.speed, 0.01, 1.0)
+        # more stepping per window frame: faster simulation, fewer window frames (software Vulkan
+        # spends ~0.15 s drawing the 2048-cell wall at 1280 x 720)
+        c.step_budget_s = w.slider_float("stepping s / frame", c.step_budget_s, 0.01, 1.0)
         on = w.checkbox("gravity (G)", c.gravity_on)
         if on != c.gravity_on:
             set_gravity(box, on)
@@ -181,8 +184,15 @@ def draw(box, gui):
         w.text("-- view")
         if w.button(f"colour: {c.color_mode} (M)"):
             next_colour_mode(box)
-        if w.button("reset view (0)"):
-            box.orbit.reset()
+        for label, action in (("zoom in (=)", lambda: box.orbit.zoom(1 / ZOOM_STEP)),
+                              ("zoom out (-)", lambda: box.orbit.zoom(ZOOM_STEP)),
+                              ("orbit left (<-)", lambda: box.orbit.orbit(KEY_ORBIT_DEG * 3, 0.0)),
+                              ("orbit right (->)", lambda: box.orbit.orbit(-KEY_ORBIT_DEG * 3, 0.0)),
+                              ("look from above (up)", lambda: box.orbit.orbit(0.0, KEY_ORBIT_DEG * 3)),
+                              ("look from below (down)", lambda: box.orbit.orbit(0.0, -KEY_ORBIT_DEG * 3)),
+                              ("reset view (0)", box.orbit.reset)):
+            if w.button(label):
+                action()
         if w.button("stop recording (V)" if box.recorder is not None else "record MP4 (V)"):
             box.toggle_recording()
         if w.button("screenshot (S)"):

@@ -277,3 +277,25 @@ def test_every_frame_shows_the_wall(arch):
             _check_wall_coverage(viewer.render(sim), viewer.camera, sim.model.box_lo, sim.model.box_hi)
     finally:
         viewer.close()
+
+
+def test_offscreen_render_of_the_default_scene(arch):
+    """The README's scene: its 2048 cells fill the wall's projected face and nothing is drawn
+    outside it (floor off; no ball has been launched at t = 0)."""
+    require_offscreen()
+    if arch != "cpu":
+        pytest.skip("one backend is enough")
+    from conftest import ROOT
+    from sim import load_scene
+    from sim.simulation import Simulation
+    scene = load_scene(ROOT / "scenes" / "default.toml", ["wall.settle_s=0.0"])
+    sim = Simulation(build_model(scene, with_cells=True))
+    md = sim.model
+    viewer = OffscreenViewer(size=(480, 270), floor=False)
+    try:
+        img = viewer.render(sim)
+        assert img.std() > 10
+        _check_wall_coverage(img, viewer.camera, md.box_lo, md.box_hi)
+        assert md.n_elements == 2048 and viewer.cells.n_elements == 2048
+    finally:
+        viewer.close()
