@@ -209,6 +209,7 @@ def record_scene(args, on_frame=None, viewer=None) -> int:
         writer = FrameWriter(kind, out, fps)
         for _ in range(frames):
             sim.step_frame()
+            sim.check_health()
             t0 = time.perf_counter()
             viewer.begin()
             viewer.draw(sim)

@@ -28,8 +28,8 @@ def apply_cli_overrides(args) -> list[str]:
 
 
 def build_simulation(scene, with_cells: bool = False):
-    """Build the model and its Simulation (warning on stderr about elements that did not fit and a
-    time step above the stability estimate): (model, sim, build seconds). Shared by run and record."""
+    """Build the model and its Simulation (warning on stderr about elements that did not fit):
+    (model, sim, build seconds). Shared by run and record."""
     from sim.model import build_model
     from sim.simulation import Simulation
 
@@ -38,11 +38,7 @@ def build_simulation(scene, with_cells: bool = False):
     if model.packing and model.packing.removed:
         print(f"shatterbox: warning: only {model.n_elements} of {model.packing.requested} elements fit "
               f"without overlap", file=sys.stderr)
-    sim = Simulation(model)
-    dt_bound = model.stable_dt_estimate()
-    if sim.dt > dt_bound:
-        print(f"shatterbox: warning: dt = {sim.dt:.3g} s exceeds the stability estimate {dt_bound:.3g} s",
-              file=sys.stderr)
+    sim = Simulation(model)  # refuses a time step above the stability bound (SceneError: exit 2)
     return model, sim, time.perf_counter() - t0
 
 
@@ -63,6 +59,7 @@ def run_scene(args) -> int:
     try:
         for _ in range(frames):
             sim.step_frame()
+            sim.check_health()
             if recorder is not None:
                 recorder.add(sim.state.to_numpy())
             bar.update(1)

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from sim.scene import SceneError
+from sim.simulation import SimulationDiverged
 
 KEYS = [  # (key, what it does): the help overlay and docs list exactly these
     ("LMB", "fire mode: shoot a ball from the camera at the point clicked; paint mode: paint the map"),
@@ -172,6 +173,11 @@ class Sandbox:
         if self.steps_in_frame >= self.scene.steps_per_frame:
             self.steps_in_frame = 0
             self.sim.frames_done += 1
+            try:
+                self.sim.check_health()
+            except SimulationDiverged as exc:  # stop here, keep the window and the recording
+                self.controls.paused = True
+                self.say(str(exc), error=True, seconds=60.0)
             self._record_frame()
 
     def reset(self):

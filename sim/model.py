@@ -58,7 +58,9 @@ class Model:
         mat, r = self.scene.material, self.elem_radius
         per_elem = np.bincount(self.bond_pairs.reshape(-1), minlength=self.n_elements) if self.n_bonds else np.zeros(self.n_elements)
         contacts = min(12, self.n_elements - 1) + (1 if self.scene.shots else 0)
-        k_trans = (per_elem + 1) * mat.bond_stiffness_n_m + contacts * mat.contact_stiffness_n_m  # +1: an anchor
+        anchored = np.zeros(self.n_elements)
+        anchored[self.anchor_elem] = 1.0  # the foundation's spring
+        k_trans = (per_elem + anchored) * mat.bond_stiffness_n_m + contacts * mat.contact_stiffness_n_m
         if self.scene.floor.enabled:
             k_trans = k_trans + self.scene.floor.stiffness_n_m
         lever2 = (self.bond_rest_length.max() / 2.0) ** 2 if self.n_bonds else 0.0

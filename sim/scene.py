@@ -171,6 +171,7 @@ class SimSpec:
     precision: str = param("f32", "", "floating-point precision of the Taichi fields", choices=("f32", "f64"))
     max_balls: int = param(16, "", "ball slots allocated (at least the number of shots); interactive shots use the free ones", lo=1, hi=4096)
     seed: int = param(1, "", "seed of every random choice (packing)", lo=0)
+    allow_unstable_dt: bool = param(False, "", "accept a dt_s above the stability bound 2 / omega_max the engine computes from the stiffest bond and contact (refused otherwise, with the bound in the message); for stability benchmarks")
 
 
 @dataclass

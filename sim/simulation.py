@@ -11,6 +11,7 @@ This is the Python API most users want:
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from pathlib import Path
 
@@ -28,6 +29,18 @@ KEEP = object()  # regroup(): keep the current map
 from .bonds import CRITERIA
 
 
+FREE_FALL_M = 10.0  # m: the speed limit of check_health allows a fall from this high
+
+
+class SimulationDiverged(RuntimeError):
+    """Positions or velocities became NaN/Inf; `step` is the step count when it was found and
+    `where` maps "element" / "element velocity" / "ball" to the offending indices."""
+
+    def __init__(self, message: str, step: int, where: dict):
+        super().__init__(message)
+        self.step, self.where = step, where
+
+
 class Simulation:
     def __init__(self, model: Model, arch: str | None = None, precision: str | None = None):
         from .runtime import init_taichi
@@ -36,6 +49,12 @@ class Simulation:
         scene = model.scene
         self.arch_requested = arch or scene.sim.arch
         self.precision = precision or scene.sim.precision
+        bound = model.stable_dt_estimate()
+        if scene.dt > bound and not scene.sim.allow_unstable_dt:
+            raise SceneError(f"a time step of {scene.dt:.4g} s ({scene.steps_per_frame} steps per frame) exceeds the "
+                             f"stability bound 2 / omega_max = {bound:.4g} s of this scene's stiffest bond and contact; "
+                             f"set sim.dt_s <= {bound:.4g} (or sim.allow_unstable_dt = true to try anyway)",
+                             scene.name, "sim.dt_s")
         self.arch = init_taichi(self.arch_requested, self.precision)
         self.model = model
         self.state = State(model)
@@ -50,6 +69,13 @@ class Simulation:
         self._settled_pose = self._settle()
         self._debris = None
         self.enable_debris(scene.debris.enabled)
+        self.fastest_launch_m_s = max([float(np.linalg.norm(shot.velocity_m_s)) for shot in scene.shots] + [0.0])
+        # what the start itself can give an element: its initial speed, or all the elastic energy
+        # stored at t = 0 (initial overlaps, the settled wall's load) put into the lightest element
+        e = self.energies()
+        elastic = max(0.0, e["bond_j"] + e["contact_j"])
+        self.initial_speed_scale_m_s = max(float(np.linalg.norm(model.elem_vel0, axis=1).max(initial=0.0)),
+                                           math.sqrt(2.0 * elastic / float(model.elem_mass.min())))
 
     @classmethod
     def from_scene(cls, scene: Scene, arch: str | None = None, precision: str | None = None,
@@ -93,6 +119,46 @@ class Simulation:
     def debris(self):
         """The `sim.debris.Debris` while debris are on, else None."""
         return self._debris if self.scene.debris.enabled else None
+
+    def speed_limit_m_s(self) -> float:
+        """No element of a healthy run moves faster than this: 3 x the fastest ball launched (a
+        light body struck by a heavy one leaves at up to 2 x its speed) or initial speed scale,
+        plus a free fall from FREE_FALL_M, plus 1 m/s."""
+        g = float(np.linalg.norm(self.scene.sim.gravity_m_s2))
+        fastest = max(self.fastest_launch_m_s, self.initial_speed_scale_m_s)
+        return 3.0 * fastest + math.sqrt(2.0 * g * FREE_FALL_M) + 1.0
+
+    def check_health(self):
+        """Raise SimulationDiverged naming the elements and the step if any position or velocity is no
+        longer finite, or an element moves faster than `speed_limit_m_s` (an unstable time step
+        pumps energy in until every bond has snapped, with finite but absurd speeds). Reads the
+        state once: call it per frame, not per step."""
+        st = self.state
+        bad = {}
+        vel = st.elem_vel.to_numpy()
+        for name, values in (("element", st.elem_pos.to_numpy()), ("element velocity", vel),
+                             ("ball", st.ball_pos.to_numpy())):
+            rows = np.flatnonzero(~np.isfinite(values).all(axis=1))
+            if len(rows):
+                bad[name] = rows
+        speed = np.linalg.norm(vel, axis=1)
+        limit = self.speed_limit_m_s()
+        fast = np.flatnonzero(speed > limit)
+        if len(fast) and not bad:
+            raise SimulationDiverged(
+                f"the simulation blew up by step {self.state.steps} (t = {self.time_s:.6g} s, after frame "
+                f"{self.frames_done}): element {fast[np.argmax(speed[fast])]} moves at {speed.max():.4g} m/s and "
+                f"{len(fast)} elements move faster than {limit:.4g} m/s (3 x the fastest ball launched or initial "
+                f"speed, plus a fall from {FREE_FALL_M:g} m: more than any collision can give); dt = {self.dt:.4g} s against the "
+                f"stability bound {self.model.stable_dt_estimate():.4g} s", self.state.steps, {"element speed": fast})
+        if bad:
+            steps = self.state.steps
+            where = "; ".join(f"{name} {', '.join(map(str, rows[:5]))}{' ...' if len(rows) > 5 else ''} "
+                              f"({len(rows)} in all)" for name, rows in bad.items())
+            raise SimulationDiverged(
+                f"the simulation diverged (non-finite values) by step {steps} (t = {self.time_s:.6g} s, after frame "
+                f"{self.frames_done}): {where}; dt = {self.dt:.4g} s against the stability bound "
+                f"{self.model.stable_dt_estimate():.4g} s", steps, bad)
 
     def step_frame(self):
         self.step(self.scene.steps_per_frame)
@@ -183,6 +249,7 @@ class Simulation:
         self.state.ball_inv_mass[slot] = 1.0 / mass
         self.state.ball_inv_inertia[slot] = 1.0 / (0.4 * mass * radius_m ** 2)
         self.state.ball_launch_time[slot] = self.time_s
+        self.fastest_launch_m_s = max(self.fastest_launch_m_s, float(np.linalg.norm(velocity)))
         self.state.ball_active[slot] = 0  # the step launches it (a recycled slot starts afresh)
         self.state.ball_omega[slot] = [0.0, 0.0, 0.0]
         self.state.shots_used += 1

@@ -102,8 +102,10 @@ def test_same_seed_same_debris():
 
 # --- motion -------------------------------------------------------------------------------------
 def falling(arch):
+    # dt under the stability bound of the sphere on the floor (debris themselves step at 1 ms)
     sim = make_sim(SCENES / "falling_sphere.toml", arch, ["debris.enabled=true", "floor.enabled=true",
-                                                          "floor.height_m=0.5", "debris.restitution=0.5"])
+                                                          "floor.height_m=0.5", "debris.restitution=0.5",
+                                                          "sim.dt_s=2.5e-4"])
     return sim
 
 

@@ -85,7 +85,10 @@ def test_bad_map_in_a_scene_names_the_key(tmp_path):
 
 def test_every_shipped_scene_loads_and_map_scenes_aim_at_brittle_pixels():
     from sim.brittleness import wall_face_uv
+    from sim.scene_file import read_toml
     for path in sorted((ROOT / "scenes").glob("*.toml")):
+        if "batch" in read_toml(path):  # a batch file (shatterbox batch), not a scene
+            continue
         scene = load_scene(path)
         assert scene.shots, path
         if scene.fracture.map:

@@ -1,0 +1,120 @@
+"""Numerical stability: unstable time steps are refused with the bound in the message, a run that
+diverges anyway stops with a diagnosis and keeps its outputs, and stress cases stay finite."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from conftest import ROOT, SCENES
+
+from sim import Simulation, load_scene
+from sim.scene import SceneError
+from sim.simulation import SimulationDiverged
+
+TINY = SCENES / "tiny_wall.toml"
+
+
+def test_an_unstable_time_step_is_refused_with_the_bound():
+    scene = load_scene(TINY, ["sim.dt_s=2e-4"])
+    from sim.model import build_model
+    bound = build_model(scene, with_cells=False).stable_dt_estimate()
+    with pytest.raises(SceneError, match=r"sim\.dt_s.*stability bound") as err:
+        Simulation.from_scene(scene)
+    assert f"{bound:.4g}" in str(err.value)
+
+
+def test_cli_refuses_an_unstable_step_with_exit_2(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "app.cli", "run", str(TINY), "--set", "sim.dt_s=2e-4", "--quiet"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and "sim.dt_s" in proc.stderr and "stability bound" in proc.stderr
+
+
+def test_a_diverging_run_stops_with_a_diagnosis_and_keeps_its_outputs(tmp_path):
+    summary = tmp_path / "s.json"
+    proc = subprocess.run([sys.executable, "-m", "app.cli", "run", str(TINY), "--frames", "20", "--quiet",
+                           "--set", "sim.dt_s=1e-3", "--set", "sim.allow_unstable_dt=true",
+                           "--summary", str(summary)], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1
+    assert "blew up" in proc.stderr and "element" in proc.stderr and "stability bound" in proc.stderr
+    s = json.loads(summary.read_text())
+    assert s["completed"] is False and s["frames"] < 5  # caught in the first frames
+
+
+def test_check_health_names_the_element():
+    sim = Simulation.from_scene(load_scene(TINY))
+    sim.check_health()
+    pos = sim.state.elem_pos.to_numpy()
+    pos[7] = np.nan
+    sim.state.elem_pos.from_numpy(pos)
+    with pytest.raises(SimulationDiverged, match=r"element 7 ") as err:
+        sim.check_health()
+    assert list(err.value.where["element"]) == [7]
+    pos[7] = 0.0
+    sim.state.elem_pos.from_numpy(pos)
+    vel = sim.state.elem_vel.to_numpy()
+    vel[3] = [0.0, 0.0, 2.0 * sim.speed_limit_m_s()]
+    sim.state.elem_vel.from_numpy(vel)
+    with pytest.raises(SimulationDiverged, match=r"element 3 moves at") as err:
+        sim.check_health()
+    assert sim.speed_limit_m_s() == pytest.approx(3 * 15.0 + (2 * 9.81 * 10) ** 0.5 + 1, rel=1e-3)
+
+
+@pytest.mark.parametrize("overrides", [
+    ["shots[0].velocity_m_s=[0, 0, -200]"],                                   # a very fast ball
+    ["shots[0].velocity_m_s=[0, 0, -1]"],                                     # a slow one
+    ["shots[0].density_kg_m3=1e6", "shots[0].velocity_m_s=[0, 0, -30]"],      # a very heavy one
+    ["fracture.strategy=\"uniform\"", "fracture.uniform_strength=1e-6"],       # all brittle
+    ["fracture.strategy=\"uniform\"", "fracture.uniform_strength=1e6"],        # all hard
+], ids=["200m/s", "1m/s", "heavy", "all-brittle", "all-hard"])
+def test_stress_cases_stay_finite(overrides):
+    sim = Simulation.from_scene(load_scene(TINY, overrides))
+    for _ in range(12):
+        sim.step_frame()
+        sim.check_health()
+    s = sim.summary()
+    assert np.isfinite(s["energy_j"]["total_j"]) and s["max_speed_m_s"] < 1e3
+
+
+def test_stiffness_x100_at_its_own_bound_stays_finite():
+    scene = load_scene(TINY, ["material.bond_stiffness_n_m=1e8", "material.contact_stiffness_n_m=1e8"])
+    from sim.model import build_model
+    bound = build_model(scene, with_cells=False).stable_dt_estimate()
+    scene = load_scene(TINY, ["material.bond_stiffness_n_m=1e8", "material.contact_stiffness_n_m=1e8",
+                              f"sim.dt_s={0.9 * bound!r}", "sim.frame_rate_hz=600"])
+    sim = Simulation.from_scene(scene)
+    for _ in range(6):
+        sim.step_frame()
+        sim.check_health()
+
+
+def test_initial_overlaps_push_apart_without_blowing_up():
+    # two spheres overlapping by 30 % of the radius, no damping: the contact spring's energy
+    # becomes kinetic energy and nothing more
+    scene = load_scene(SCENES / "two_colliding.toml", [
+        "elements.positions_m=[[-0.01445, 0, 0], [0.01445, 0, 0]]", "elements.velocities_m_s=[[0, 0, 0], [0, 0, 0]]",
+        "material.contact_damping_normal_n_s_m=0.0", "material.contact_damping_tangential_n_s_m=0.0"])
+    sim = Simulation.from_scene(scene, precision="f64")
+    e0 = sim.energies()["total_j"]
+    overlap = 2 * 0.017 - 2 * 0.01445
+    assert e0 == pytest.approx(0.5 * scene.material.contact_stiffness_n_m * overlap ** 2, rel=1e-9)
+    for _ in range(20):
+        sim.step_frame()
+        sim.check_health()
+    e = sim.energies()
+    assert e["contact_j"] == 0.0 and e["kinetic_j"] == pytest.approx(e0, rel=1e-3)
+
+
+def test_energy_stays_bounded_over_1e5_steps():
+    """A bonded pair oscillating with no damping for 10^5 steps (omega dt = 0.0064): velocity
+    Verlet's energy error oscillates at the (omega dt)^2 level and does not drift: the worst error
+    over all 10^5 steps is no worse than over the first 10^4."""
+    sim = Simulation.from_scene(load_scene(SCENES / "two_bonded.toml"), precision="f64")
+    e0 = sim.energies()["total_j"]
+    errors = []
+    for _ in range(1000):  # 100 steps apart: ~10 samples per oscillation period, every phase seen
+        sim.step(100)
+        errors.append(abs(sim.energies()["total_j"] - e0) / e0)
+    assert sim.state.steps == 100_000
+    assert max(errors) < 3e-5
+    assert max(errors) < 1.2 * max(errors[:100])
