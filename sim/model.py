@@ -55,7 +55,7 @@ class Model:
         touching neighbours (fewer in tiny scenes), a ball and the floor are counted as if always
         present.
         """
-        mat, r = self.scene.material, self.elem_radius
+        mat = self.scene.material
         per_elem = np.bincount(self.bond_pairs.reshape(-1), minlength=self.n_elements) if self.n_bonds else np.zeros(self.n_elements)
         contacts = min(12, self.n_elements - 1) + (1 if self.scene.shots else 0)
         anchored = np.zeros(self.n_elements)

@@ -108,7 +108,7 @@ class Simulation:
         pieces already shed stay put and carry on when debris come back on; bonds broken while
         debris were off shed nothing)."""
         self.scene.debris.enabled = bool(enabled)
-        self.state.debris_feed[None] = int(enabled)  # the step records collision energies only for debris
+        self.state.debris_feed_on = bool(enabled)  # the step records collision energies only for debris
         if enabled and self._debris is None:
             from .debris import Debris
             self._debris = Debris(self.state, self.scene.debris, self.scene.sim.seed)

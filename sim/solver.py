@@ -54,10 +54,11 @@ class Solver:
 
     # ------------------------------------------------------------------ public
     def step(self, count: int = 1):
+        feed = self.state.debris_feed_on
         if self.verlet and not self.forces_valid:
-            self._step_kernel(0)  # forces only, so the first half kick has them
+            self._step_kernel(0, feed)  # forces only, so the first half kick has them
         for _ in range(count):
-            self._step_kernel(1)
+            self._step_kernel(1, feed)
         self.forces_valid = True
         self.state.steps += count
 
@@ -83,19 +84,21 @@ class Solver:
 
     # ------------------------------------------------------------------ kernels
     @ti.kernel
-    def _step_kernel(self, advance: ti.i32):
-        # advance = 0 only evaluates forces; one kernel serves both so it is compiled once
+    def _step_kernel(self, advance: ti.i32, feed: ti.template()):
+        # advance = 0 only evaluates forces; one kernel serves both so it is compiled once.
+        # feed (compile time): record collision energies for fine debris; without debris the
+        # kernel has none of that code
         h = self.dt * advance
         # time from an integer step count: summing dt in f32 drifts by ~1e-5 s per second
         self.state.step_index[None] += advance
         self.state.time[None] = ti.cast(self.state.step_index[None], float) * self.dt
         if ti.static(self.verlet):
             self._integrate(0.5 * h, h, True)  # half kick with last step's forces, drift, launch due balls
-            self._forces()
+            self._forces(feed)
             self._integrate(0.5 * h, 0.0, False)
         else:
             self._integrate(0.0, 0.0, True)
-            self._forces()
+            self._forces(feed)
             self._integrate(h, h, False)
 
     # ------------------------------------------------------------------ integration
@@ -128,10 +131,10 @@ class Solver:
 
     # ------------------------------------------------------------------ forces
     @ti.func
-    def _forces(self):
+    def _forces(self, feed: ti.template()):
         self._build_grid()
         self._bond_forces()
-        self._element_forces()
+        self._element_forces(feed)
         self._ball_forces()
 
     @ti.func
@@ -199,13 +202,12 @@ class Solver:
                     s.bond_torque_b[m] = rb.cross(-fa) - t_twist
 
     @ti.func
-    def _element_forces(self):
+    def _element_forces(self, feed: ti.template()):
         s = self.state
         for i in range(self.n):
             xi, vi, wi = self.x[i], self.v[i], self.w[i]
             force = s.gravity[None] / self.inv_m[i]
             torque = ti.Vector([0.0, 0.0, 0.0])
-            feed = s.debris_feed[None]  # fine debris want the collision energy; 0 otherwise
             e_contact = 0.0
             for e in range(s.adj_offset[i], s.adj_offset[i + 1]):
                 m = s.adj_bond[e]
@@ -233,7 +235,7 @@ class Solver:
                                                 self.k_c, self.eta_cn, self.eta_ct, self.mu)
                         force += fc
                         torque += tc
-                        if feed:  # each element of a pair takes half the contact spring's energy
+                        if ti.static(feed):  # each element of a pair takes half the contact spring's energy
                             e_contact += 0.5 * contact_energy(xi, self.r, self.x[j], self.r, self.k_c)
             for k in range(self.b):
                 if s.ball_active[k]:
@@ -241,16 +243,16 @@ class Solver:
                                             self.k_c, self.eta_cn, self.eta_ct, self.mu)
                     force += fc
                     torque += tc
-                    if feed:  # a ball is one rigid body: the element takes all of it
+                    if ti.static(feed):  # a ball is one rigid body: the element takes all of it
                         e_contact += contact_energy(xi, self.r, self.bx[k], self.br[k], self.k_c)
             if ti.static(self.floor_on):
                 fc, tc = floor_contact(xi, vi, wi, self.r, self.floor_y, self.k_f, self.eta_fn, self.eta_ft, self.mu_f)
                 force += fc
                 torque += tc
-                if feed:
+                if ti.static(feed):
                     dip = ti.max(0.0, self.r - (xi[1] - self.floor_y))
                     e_contact += 0.5 * self.k_f * dip * dip
-            if feed:
+            if ti.static(feed):
                 s.elem_contact_peak[i] = ti.max(s.elem_contact_peak[i], e_contact)
             self.f[i] = force
             self.tq[i] = torque

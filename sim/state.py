@@ -87,9 +87,9 @@ class State:
         self.gravity = ti.Vector.field(3, float, ())
         self.breaking_enabled = ti.field(ti.i32, ())
         self.drag_per_s = ti.field(float, ())    # velocity damping, used only while settling
-        # fine debris (sim/debris.py): while debris_feed is 1 the step records each element's peak
-        # contact spring energy, J, which the debris kernel reads and clears
-        self.debris_feed = ti.field(ti.i32, ())
+        # fine debris (sim/debris.py): while debris_feed_on the step kernel (a variant compiled with
+        # it) records each element's peak contact spring energy, J, which the debris kernel reads
+        self.debris_feed_on = False
         self.elem_contact_peak = ti.field(float, n)
         self.steps = 0
         self.reset()

@@ -128,7 +128,7 @@ def test_debris_bounce_then_rest_on_the_floor(arch):
     rc = CONTACT_RADIUS * sim.model.elem_radius * scale  # the piece's floor contact radius
     h0 = 0.8
     slot = sim.debris.spawn([0.0, floor + rc + h0, 0.0], [0.3, 0.0, 0.0], scale=scale)
-    heights, rest = [], None
+    heights = []
     for _ in range(300):
         sim.step_frame()
         heights.append(sim.debris.pos.to_numpy()[slot][1] - floor - rc)
