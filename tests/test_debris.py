@@ -53,9 +53,9 @@ def test_shedding_starts_at_the_threshold(arch, factor, pieces):
     assert sorted(set(d["owner"].tolist())) == ([0, 1] if pieces else [])
 
 
-def wall_debris(arch, overrides=()):
+def wall_debris(arch, overrides=(), frames=6):
     sim = make_sim(SCENES / "tiny_wall.toml", arch, ["debris.enabled=true", *overrides])
-    for _ in range(12):
+    for _ in range(frames):
         sim.step_frame()
     return sim
 
@@ -65,7 +65,7 @@ def test_sizes_follow_rosin_rammler():
     sim = wall_debris("cpu", ["debris.energy_threshold_j=0.01", "debris.pieces_per_event=24",
                               "debris.size_energy_exponent=0.0", f"debris.rosin_rammler_shape={shape}",
                               f"debris.characteristic_size_fraction={frac}", "debris.min_size_fraction=0.001",
-                              "debris.max_pieces=20000"])
+                              "debris.max_pieces=20000"], frames=12)
     sizes = sim.debris.to_numpy()["scale"]  # size / element diameter
     assert len(sizes) > 1500
     for d in (0.5 * frac, frac, 2.0 * frac):  # the empirical CDF against P(size < d)

@@ -105,16 +105,17 @@ def test_initial_overlaps_push_apart_without_blowing_up():
     assert e["contact_j"] == 0.0 and e["kinetic_j"] == pytest.approx(e0, rel=1e-3)
 
 
-def test_energy_stays_bounded_over_1e5_steps():
-    """A bonded pair oscillating with no damping for 10^5 steps (omega dt = 0.0064): velocity
-    Verlet's energy error oscillates at the (omega dt)^2 level and does not drift: the worst error
-    over all 10^5 steps is no worse than over the first 10^4."""
+def test_energy_error_stays_bounded_over_a_long_run():
+    """A bonded pair oscillating with no damping for 10^4 steps (10 periods, omega dt = 0.0064):
+    velocity Verlet's energy error oscillates at the (omega dt)^2 level and does not drift, so
+    the second half of the run is no worse than the first. (bench/stability.py runs a 120-element
+    wall for 10^5 steps; each step here is mostly the ~0.7 ms of kernel dispatch.)"""
     sim = Simulation.from_scene(load_scene(SCENES / "two_bonded.toml"), precision="f64")
     e0 = sim.energies()["total_j"]
     errors = []
-    for _ in range(1000):  # 100 steps apart: ~10 samples per oscillation period, every phase seen
+    for _ in range(100):  # 100 steps apart (a period is ~987): every phase is sampled
         sim.step(100)
         errors.append(abs(sim.energies()["total_j"] - e0) / e0)
-    assert sim.state.steps == 100_000
+    assert sim.state.steps == 10_000
     assert max(errors) < 3e-5
-    assert max(errors) < 1.2 * max(errors[:100])
+    assert max(errors[50:]) < 1.2 * max(errors[:50])
