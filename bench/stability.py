@@ -11,9 +11,7 @@ plus the ball's kinetic energy (5 % slack). Bisection on log(dt) between the bou
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import platform
 import sys
 import time
 from pathlib import Path
@@ -24,6 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from sim import load_scene  # noqa: E402
+from bench.results_io import machine, save_results  # noqa: E402
 from sim.model import build_model  # noqa: E402
 from sim.simulation import Simulation, SimulationDiverged  # noqa: E402
 
@@ -157,10 +156,9 @@ def main(argv=None):
     stress = stress_cases(args.quick)
     drift = closed_system_drift(10_000 if args.quick else 100_000)
     print(f"closed undamped system: {drift}", flush=True)
-    out = {"machine": f"{platform.processor() or platform.machine()}, {platform.system()}",
+    out = {"machine": machine(),
            "dt": rows, "stress": stress, "closed_system": drift}
-    (ROOT / "bench" / "results").mkdir(parents=True, exist_ok=True)
-    (ROOT / "bench" / "results" / "stability.json").write_text(json.dumps(out, indent=1))
+    save_results("stability", out)
     plot(rows, ROOT / "docs" / "img" / "stability_dt.png")
     print("wrote bench/results/stability.json and docs/img/stability_dt.png")
 

@@ -11,9 +11,7 @@ start, not part of the stepping rate), each hit by one ball so contacts are live
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import platform
 import sys
 import time
 from pathlib import Path
@@ -22,6 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from sim import Scene, Shot, WallSpec  # noqa: E402
+from bench.results_io import machine, save_results  # noqa: E402
 from sim.model import build_model  # noqa: E402
 from sim.simulation import Simulation  # noqa: E402
 
@@ -118,13 +117,12 @@ def main(argv=None):
               f"(build {build_s:.1f} s)", flush=True)
     overhead = launch_overhead()
     print(f"one near-empty kernel launch: {1e6 * overhead:.1f} us", flush=True)
-    out = {"machine": f"{platform.processor() or platform.machine()}, {platform.system()}", "arch": "cpu",
+    out = {"machine": machine(), "arch": "cpu",
            "walls": rows, "kernel_launch_s": overhead}
     if not args.no_render:
         out["default_scene_frames"] = render_rate()
         print(f"default scene: {out['default_scene_frames']}", flush=True)
-    (ROOT / "bench" / "results").mkdir(parents=True, exist_ok=True)
-    (ROOT / "bench" / "results" / "throughput.json").write_text(json.dumps(out, indent=1))
+    save_results("throughput", out)
     plot(rows, ROOT / "docs" / "img" / "throughput.png")
     print("wrote bench/results/throughput.json and docs/img/throughput.png")
 

@@ -43,13 +43,6 @@ FALL_LIMIT = 50.0   # m below the floor (or the wall) at which a falling piece i
 CONTACT_RADIUS = 0.7  # a piece touches the floor at this x its size / 2 (a cell's inscribed-ish radius)
 
 
-def characteristic_size(energy_j, spec, diameter_m: float):
-    """d_c of the Rosin-Rammler distribution for a released energy (numpy; what the kernel uses)."""
-    e = np.maximum(np.asarray(energy_j, dtype=np.float64), 1e-300)
-    d_c = spec.characteristic_size_fraction * diameter_m * (spec.energy_threshold_j / e) ** spec.size_energy_exponent
-    return np.maximum(d_c, spec.min_size_fraction * diameter_m)
-
-
 def rosin_rammler_cdf(d, d_c, m):
     """Fraction of pieces smaller than d."""
     return 1.0 - np.exp(-(np.asarray(d, dtype=np.float64) / d_c) ** m)
@@ -116,7 +109,6 @@ class Debris:
         self.floor_on = floor.enabled
         self.floor_y = floor.height_m
         self.retire_y = (floor.height_m if floor.enabled else float(md.elem_pos0[:, 1].min())) - FALL_LIMIT
-        self.elem_mass = md.elem_mass
         self.seed = int(seed) & 0xFFFFFFFF
         cap, n = self.cap, self.n
         self.pos = ti.Vector.field(3, float, cap)
