@@ -10,28 +10,9 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import ROOT, require_offscreen
+from conftest import ROOT, SCENES, require_offscreen
 
 
-SCENE = """\
-name = "tiny"
-
-[wall]
-size_m = [0.3, 0.3, 0.08]
-elements = 120
-settle_s = 0.0
-
-[sim]
-frames = 90
-frame_rate_hz = 60.0
-dt_s = 3.5e-5   # under the stability estimate (~4e-5 s) of this packing
-
-[[shots]]
-time_s = 0.0
-position_m = [0.0, 0.15, 0.2]
-velocity_m_s = [0.0, 0.0, -15.0]
-radius_m = 0.06
-"""
 W, H, FRAMES, FPS = 160, 120, 4, 30
 
 @pytest.fixture(scope="module")
@@ -40,10 +21,8 @@ def offscreen():
 
 
 @pytest.fixture(scope="module")
-def scene_file(tmp_path_factory):
-    path = tmp_path_factory.mktemp("record") / "tiny.toml"
-    path.write_text(SCENE)
-    return path
+def scene_file():
+    return SCENES / "tiny_wall.toml"  # 120 elements hit by one ball at t = 0
 
 
 def record(*args, timeout=180):
