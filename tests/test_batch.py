@@ -2,7 +2,7 @@
 run is reported and the other still finishes; Ctrl-C still writes the table of the runs done; bad
 batch files exit 2 naming the file and the key; sweeps expand into named runs.
 
-The rendering tests record the 120-element wall of tests/test_record.py for 3 frames at 160x120,
+The rendering tests record the 120-element wall of tests/scenes/tiny_wall.toml for 3 frames at 160x120,
 every run in its own process (a few seconds each); they are skipped without offscreen rendering.
 """
 import csv
@@ -14,9 +14,9 @@ import time
 
 import numpy as np
 import pytest
-from conftest import ROOT, require_offscreen
+from conftest import ROOT, SCENES, require_offscreen
 from PIL import Image
-from test_record import SCENE, read_video
+from test_record import read_video
 
 from app.batch import load_batch, report, run_batch
 from sim.scene import SceneError
@@ -35,7 +35,7 @@ def offscreen():
 @pytest.fixture
 def folder(tmp_path):
     """A folder with the tiny scene and a small brittleness map in it."""
-    (tmp_path / "tiny.toml").write_text(SCENE)
+    (tmp_path / "tiny.toml").write_text((SCENES / "tiny_wall.toml").read_text())
     Image.fromarray(np.tile(np.uint8([0, 255]).repeat(16), (32, 1))).save(tmp_path / "half.png")
     return tmp_path
 
