@@ -3,6 +3,8 @@
 Each returns the force and torque on the *first* body of the pair; the solver gathers them per
 element, so a pair's force is evaluated from both sides (same formula, opposite sign).
 """
+import math
+
 import taichi as ti
 
 from .quat import angle_between, quat_conj, quat_mul, quat_rotate, quat_rotate_inv, twist_angle
@@ -49,9 +51,11 @@ def sphere_contact(xi, vi, wi, ri, xj, vj, wj, rj, k_n, eta_n, eta_t, mu):
     force = ti.Vector([0.0, 0.0, 0.0])
     torque = ti.Vector([0.0, 0.0, 0.0])
     d = xj - xi
-    dist = d.norm()
-    overlap = ri + rj - dist
-    if overlap > 0.0 and dist > 1e-12:
+    d2 = d.dot(d)
+    reach = ri + rj
+    if d2 < reach * reach and d2 > 1e-24:  # the square root only for pairs that touch
+        dist = ti.sqrt(d2)
+        overlap = reach - dist
         n = d / dist
         # both lever arms end at the same point, mid-overlap, so contact torques conserve angular momentum
         arm_i = (ri - 0.5 * overlap) * n
@@ -109,6 +113,22 @@ def bond_state(xa, qa, va, wa, attach_a, xb, qb, vb, wb, attach_b, rest_length):
     q_rel = quat_mul(quat_conj(qa), qb)  # b's orientation seen in a's body frame
     twist = twist_angle(q_rel, attach_a.normalized())
     return strain, quat_rotate_inv(qa, d), quat_rotate_inv(qb, -d), twist, ra, rb, gap, gap_vel
+
+
+@ti.func
+def bend_exceeds(dir_a, ref_a, dir_b, ref_b, limit):
+    """Whether the angle between the bond's reference and current directions, at either end (each
+    in that end's body frame), exceeds `limit` (rad). Compares |u x v|^2 with sin^2(limit) |u|^2 |v|^2
+    rather than taking two atan2: accurate for small angles (no 1 - cos) and one sine per bond."""
+    out = False
+    if limit >= 0.5 * math.pi:
+        out = ti.max(angle_between(ref_a, dir_a), angle_between(ref_b, dir_b)) > limit
+    else:
+        s2 = ti.sin(limit) ** 2
+        ca, cb = ref_a.cross(dir_a), ref_b.cross(dir_b)
+        out = (ref_a.dot(dir_a) <= 0.0 or ca.dot(ca) > s2 * ref_a.dot(ref_a) * dir_a.dot(dir_a)
+               or ref_b.dot(dir_b) <= 0.0 or cb.dot(cb) > s2 * ref_b.dot(ref_b) * dir_b.dot(dir_b))
+    return out
 
 
 @ti.func

@@ -171,6 +171,12 @@ class SimSpec:
     precision: str = param("f32", "", "floating-point precision of the Taichi fields", choices=("f32", "f64"))
     max_balls: int = param(16, "", "ball slots allocated (at least the number of shots); interactive shots use the free ones", lo=1, hi=4096)
     seed: int = param(1, "", "seed of every random choice (packing)", lo=0)
+    neighbour_skin_radii: float = param(0.5, "element radii", "contact neighbour lists reach 2 r + skin; they and the grid are rebuilt only once some element has moved half the skin (0: every step)", lo=0.0, hi=1.0)
+    step_loop: str = param("auto", "", "parallel: one kernel launch per step, each loop spread over the cores (GPUs, big walls); serial: a whole frame of steps in one launch on one core (no per-loop thread-pool cost, faster for small walls on a CPU); auto: serial on a CPU up to serial_max_elements", choices=("auto", "parallel", "serial"))
+    serial_max_elements: int = param(4096, "", "auto step loop: largest element count stepped serially on a CPU", lo=0)
+    sleep: bool = param(True, "", "elements that have stayed still stop being integrated until something moving touches them, a ball comes near or one of their bonds breaks (compiled out when false)")
+    sleep_speed_m_s: float = param(0.005, "m/s", "sleeping: an element sleeps once its speed and rim speed |omega| r stayed below this for sleep_after_s; moving faster than this, it wakes its sleeping neighbours", lo=0.0)
+    sleep_after_s: float = param(0.02, "s", "sleeping: how long an element must stay below sleep_speed_m_s (longer than a bond vibration period, ~1.4 ms by default, so a vibrating element is not caught at a turning point)", lo=0.0, lo_open=True)
     allow_unstable_dt: bool = param(False, "", "accept a dt_s above the stability bound 2 / omega_max the engine computes from the stiffest bond and contact (refused otherwise, with the bound in the message); for stability benchmarks")
 
 

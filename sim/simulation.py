@@ -186,18 +186,29 @@ class Simulation:
             st.elem_quat.from_numpy(rotvec_to_quat(theta).astype(st._np_float))
         launch = st.ball_launch_time.to_numpy()
         st.ball_launch_time.fill(np.inf)  # no ball flies while the wall settles
-        st.breaking_enabled[None], st.drag_per_s[None] = 0, wall.settle_drag_per_s
+        st.breaking_enabled[None], st.drag_per_s[None], st.sleep_enabled[None] = 0, wall.settle_drag_per_s, 0
+        self.solver.invalidate()
         self.solver.step(max(1, round(wall.settle_s / self.dt)))
         st.elem_vel.fill(0.0)
         st.elem_omega.fill(0.0)
         self.solver.capture_reference()
-        st.breaking_enabled[None], st.drag_per_s[None] = 1, 0.0
+        st.breaking_enabled[None], st.drag_per_s[None], st.sleep_enabled[None] = 1, 0.0, 1
+        self._start_asleep()
         st.ball_launch_time.from_numpy(launch)
         st.time[None], st.step_index[None], st.steps = 0.0, 0, 0
-        self.solver.invalidate()
         self._sync()
         self.settle_time_s = time.perf_counter() - t0
         return st.save_pose()
+
+    def _start_asleep(self):
+        """The settled wall is at rest (at equilibrium, velocities zeroed): with sleeping on it
+        starts asleep and wakes where it is disturbed."""
+        self.solver.invalidate()
+        if self.scene.sim.sleep:
+            st = self.state
+            st.elem_awake.fill(0)
+            st.elem_force.fill(0.0)
+            st.elem_torque.fill(0.0)
 
     def reset(self):
         """Back to the initial (settled) wall, no re-packing; the current bond strengths and levels
@@ -206,9 +217,10 @@ class Simulation:
         self.state.reset()
         if self.model.n_bonds:
             self.state.set_strengths(strength[: self.model.n_bonds], level[: self.model.n_bonds])
+        self.solver.invalidate()
         if self._settled_pose is not None:
             self.state.load_pose(self._settled_pose)
-        self.solver.invalidate()
+            self._start_asleep()
         self.frames_done = 0
         if self._debris is not None:
             self._debris.reset()
@@ -284,6 +296,7 @@ class Simulation:
     def set_gravity(self, gravity_m_s2):
         """Change gravity while running (a 0-D field: no recompilation)."""
         self.state.gravity[None] = list(map(float, gravity_m_s2))
+        self.state.elem_awake.fill(1)  # sleepers rest under the old gravity
 
     def _sync(self):
         import taichi as ti

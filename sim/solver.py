@@ -13,9 +13,18 @@ Material constants are compile-time constants of the kernel; values users change
 
 import taichi as ti
 
-from .forces import bend_angle, bond_state, contact_energy, floor_contact, hash_cell, same_cell, sphere_contact
+from .forces import bend_exceeds, bond_state, contact_energy, floor_contact, hash_cell, same_cell, sphere_contact
 from .quat import quat_from_rotvec, quat_mul
 from .state import State
+
+
+def uses_serial_loop(scene, n_elements: int) -> bool:
+    """Whether steps run serially, a frame per launch (see SimSpec.step_loop)."""
+    from .runtime import current_arch
+    loop = scene.sim.step_loop
+    if loop == "auto":
+        return current_arch() in ("x64", "arm64") and n_elements <= scene.sim.serial_max_elements
+    return loop == "serial"
 
 
 @ti.data_oriented
@@ -29,7 +38,12 @@ class Solver:
         self.n, self.m, self.b = state.n_elements, state.n_bonds, state.n_balls
         self.nb = state.n_buckets
         self.r = state.model.elem_radius
-        self.cell_size = 2.0 * self.r  # the element-element contact range
+        # neighbour lists reach the contact range plus a skin; they stay valid while no element
+        # has moved more than half the skin (two elements closing in each move at most that)
+        self.skin = scene.sim.neighbour_skin_radii * self.r
+        self.list_reach = 2.0 * self.r + self.skin
+        self.cell_size = self.list_reach
+        self.cap = state.nbr_capacity
         self.k_c, self.eta_cn, self.eta_ct, self.mu = (mat.contact_stiffness_n_m, mat.contact_damping_normal_n_s_m,
                                                        mat.contact_damping_tangential_n_s_m, mat.friction_coefficient)
         self.k_b, self.k_t, self.eta_b = mat.bond_stiffness_n_m, mat.bond_twist_stiffness_n_m_rad, mat.bond_damping_n_s_m
@@ -50,15 +64,25 @@ class Solver:
         self.bf, self.btq, self.br = s.ball_force, s.ball_torque, s.ball_radius
         self.b_inv_m, self.b_inv_i, self.b_launch, self.b_active = (s.ball_inv_mass, s.ball_inv_inertia,
                                                                     s.ball_launch_time, s.ball_active)
+        # sleeping (compiled out when off): an element slower than sleep_speed (and rim speed) for
+        # sleep_steps running steps stops being integrated; moving neighbours, balls and broken
+        # bonds wake it
+        self.sleep_on = scene.sim.sleep
+        self.sleep_speed = scene.sim.sleep_speed_m_s
+        self.sleep_steps = max(1, round(scene.sim.sleep_after_s / self.dt))
         self.forces_valid = False
+        self.serial = uses_serial_loop(scene, state.n_elements)
 
     # ------------------------------------------------------------------ public
     def step(self, count: int = 1):
         feed = self.state.debris_feed_on
         if self.verlet and not self.forces_valid:
             self._step_kernel(0, feed)  # forces only, so the first half kick has them
-        for _ in range(count):
-            self._step_kernel(1, feed)
+        if self.serial:
+            self._steps_serial(count, feed)
+        else:
+            for _ in range(count):
+                self._step_kernel(1, feed)
         self.forces_valid = True
         self.state.steps += count
 
@@ -79,8 +103,11 @@ class Solver:
             s.elem_anchor_ref[i] = self.x[i]
 
     def invalidate(self):
-        """Call after writing positions/velocities from outside, so Verlet recomputes forces."""
+        """Call after writing positions/velocities from outside, so Verlet recomputes forces and
+        the neighbour lists are rebuilt."""
         self.forces_valid = False
+        self.state.grid_stale[None] = 1
+        self.state.elem_awake.fill(1)
 
     # ------------------------------------------------------------------ kernels
     @ti.kernel
@@ -88,6 +115,18 @@ class Solver:
         # advance = 0 only evaluates forces; one kernel serves both so it is compiled once.
         # feed (compile time): record collision energies for fine debris; without debris the
         # kernel has none of that code
+        self._one_step(advance, feed)
+
+    @ti.kernel
+    def _steps_serial(self, count: ti.i32, feed: ti.template()):
+        # the same step, its loops nested in a serial loop: one launch, one core, no thread-pool
+        # round trip per loop (which at a few thousand elements costs more than the loop's work)
+        ti.loop_config(serialize=True)
+        for _ in range(count):
+            self._one_step(1, feed)
+
+    @ti.func
+    def _one_step(self, advance, feed: ti.template()):
         h = self.dt * advance
         # time from an integer step count: summing dt in f32 drifts by ~1e-5 s per second
         self.state.step_index[None] += advance
@@ -109,13 +148,19 @@ class Solver:
         One loop per body kind (each parallel loop costs a thread-pool round trip, which at 2048
         elements is a good part of a step).
         """
-        drag = ti.exp(-self.state.drag_per_s[None] * h_kick)  # only while settling; 1 otherwise
+        s = self.state
+        drag = ti.exp(-s.drag_per_s[None] * h_kick)  # only while settling; 1 otherwise
         for i in range(self.n):
-            self.v[i] = drag * (self.v[i] + h_kick * self.f[i] * self.inv_m[i])
-            self.w[i] = drag * (self.w[i] + h_kick * self.tq[i] * self.inv_i[i])  # isotropic inertia: no gyroscopic term
-            if h_drift != 0.0:
-                self.x[i] += h_drift * self.v[i]
-                self.q[i] = quat_mul(quat_from_rotvec(h_drift * self.w[i]), self.q[i]).normalized()
+            if self._is_awake(i):
+                self.v[i] = drag * (self.v[i] + h_kick * self.f[i] * self.inv_m[i])
+                self.w[i] = drag * (self.w[i] + h_kick * self.tq[i] * self.inv_i[i])  # isotropic inertia: no gyroscopic term
+                if h_drift != 0.0:
+                    self.x[i] += h_drift * self.v[i]
+                    self.q[i] = quat_mul(quat_from_rotvec(h_drift * self.w[i]), self.q[i]).normalized()
+                    moved = self.x[i] - s.pos_at_build[i]
+                    ti.atomic_max(s.max_drift2[None], moved.dot(moved))
+            if ti.static(self.sleep_on and not launch):  # end of the step: who sleeps, who wakes
+                self._sleep_or_wake(i)
         for k in range(self.b):
             if self.b_active[k]:
                 self.bv[k] += h_kick * self.bf[k] * self.b_inv_m[k]
@@ -129,6 +174,41 @@ class Solver:
                 self.bf[k] = ti.Vector([0.0, 0.0, 0.0])
                 self.btq[k] = ti.Vector([0.0, 0.0, 0.0])
 
+    @ti.func
+    def _is_awake(self, i):
+        awake = True
+        if ti.static(self.sleep_on):
+            awake = self.state.elem_awake[i] != 0
+        return awake
+
+    @ti.func
+    def _sleep_or_wake(self, i):
+        """Count an awake element's still steps and put it to sleep after sleep_steps; apply the
+        wake-ups this step's force loops wrote (to elem_wake, never to elem_awake, which they
+        read: the outcome cannot depend on the loops' thread order)."""
+        s = self.state
+        if s.elem_awake[i]:
+            slow = self.v[i].norm() < self.sleep_speed and self.w[i].norm() * self.r < self.sleep_speed
+            if s.sleep_enabled[None] and slow and s.elem_wake[i] == 0:
+                s.elem_still_steps[i] += 1
+                if s.elem_still_steps[i] >= self.sleep_steps:
+                    s.elem_awake[i] = 0
+                    self.v[i] = ti.Vector([0.0, 0.0, 0.0])
+                    self.w[i] = ti.Vector([0.0, 0.0, 0.0])
+                    self.f[i] = ti.Vector([0.0, 0.0, 0.0])
+                    self.tq[i] = ti.Vector([0.0, 0.0, 0.0])
+            else:
+                s.elem_still_steps[i] = 0
+        elif s.elem_wake[i] or s.sleep_enabled[None] == 0:
+            s.elem_awake[i] = 1
+            s.elem_still_steps[i] = 0
+        s.elem_wake[i] = 0
+
+    @ti.func
+    def _wake(self, i):
+        if ti.static(self.sleep_on):
+            self.state.elem_wake[i] = 1  # every writer writes 1: the race is harmless
+
     # ------------------------------------------------------------------ forces
     @ti.func
     def _forces(self, feed: ti.template()):
@@ -139,55 +219,97 @@ class Solver:
 
     @ti.func
     def _build_grid(self):
+        """Hash the elements into cells of the list reach and rebuild every neighbour list, but only
+        when the lists are stale (an element moved half the skin, or positions were written).
+
+        Each loop tests the flag itself rather than sitting inside one `if`: Taichi parallelises
+        only loops at the top level of a kernel."""
         s = self.state
+        if s.max_drift2[None] > (0.5 * self.skin) ** 2:
+            s.grid_stale[None] = 1
         for k in range(self.nb):
-            s.bucket_count[k] = 0
+            if s.grid_stale[None]:
+                s.bucket_count[k] = 0
         for i in range(self.n):
-            c = ti.cast(ti.floor(self.x[i] / self.cell_size), ti.i32)
-            s.elem_cell[i] = c
-            h = hash_cell(c, self.nb)
-            s.elem_bucket[i] = h
-            ti.atomic_add(s.bucket_count[h], 1)
+            if s.grid_stale[None]:
+                c = ti.cast(ti.floor(self.x[i] / self.cell_size), ti.i32)
+                s.elem_cell[i] = c
+                h = hash_cell(c, self.nb)
+                s.elem_bucket[i] = h
+                ti.atomic_add(s.bucket_count[h], 1)
         ti.loop_config(serialize=True)
         for k in range(self.nb):
-            s.bucket_start[k] = 0 if k == 0 else s.bucket_start[k - 1] + s.bucket_count[k - 1]
-            s.bucket_cursor[k] = s.bucket_start[k]
+            if s.grid_stale[None]:
+                s.bucket_start[k] = 0 if k == 0 else s.bucket_start[k - 1] + s.bucket_count[k - 1]
+                s.bucket_cursor[k] = s.bucket_start[k]
         for i in range(self.n):
-            slot = ti.atomic_add(s.bucket_cursor[s.elem_bucket[i]], 1)
-            s.sorted_elem[slot] = i
+            if s.grid_stale[None]:
+                slot = ti.atomic_add(s.bucket_cursor[s.elem_bucket[i]], 1)
+                s.sorted_elem[slot] = i
         for k in range(self.nb):  # scatter order is racy: sort each (short) bucket for determinism
-            start = s.bucket_start[k]
-            for a in range(start + 1, start + s.bucket_count[k]):
-                key = s.sorted_elem[a]
-                c = a - 1
-                while c >= start and s.sorted_elem[c] > key:
-                    s.sorted_elem[c + 1] = s.sorted_elem[c]
-                    c -= 1
-                s.sorted_elem[c + 1] = key
+            if s.grid_stale[None]:
+                start = s.bucket_start[k]
+                for a in range(start + 1, start + s.bucket_count[k]):
+                    key = s.sorted_elem[a]
+                    c = a - 1
+                    while c >= start and s.sorted_elem[c] > key:
+                        s.sorted_elem[c + 1] = s.sorted_elem[c]
+                        c -= 1
+                    s.sorted_elem[c + 1] = key
+        for i in range(self.n):
+            if s.grid_stale[None]:
+                self._build_list(i)
+        if s.grid_stale[None]:
+            s.grid_stale[None] = 0
+            s.max_drift2[None] = 0.0
+            s.grid_builds[None] += 1
+
+    @ti.func
+    def _build_list(self, i):
+        s = self.state
+        xi, ci = self.x[i], s.elem_cell[i]
+        count = 0
+        for nbr in range(27):  # a run-time loop: unrolling it 27x made compilation take ~40 s
+            cc = ci + ti.Vector([nbr % 3 - 1, (nbr // 3) % 3 - 1, nbr // 9 - 1])
+            h = hash_cell(cc, self.nb)
+            for slot in range(s.bucket_start[h], s.bucket_start[h] + s.bucket_count[h]):
+                j = s.sorted_elem[slot]
+                if j != i and same_cell(s.elem_cell[j], cc):
+                    d = self.x[j] - xi
+                    if d.dot(d) < self.list_reach * self.list_reach:
+                        if count < self.cap:
+                            s.nbr_list[i, count] = j
+                        count += 1
+        if count > self.cap:
+            ti.atomic_max(s.nbr_overflow[None], count - self.cap)
+            count = self.cap
+        s.nbr_count[i] = count
+        s.pos_at_build[i] = xi
 
     @ti.func
     def _bond_forces(self):
         s = self.state
         for m in range(self.m):
-            if s.bond_intact[m]:
-                a, b = s.bond_pairs[m][0], s.bond_pairs[m][1]
+            a, b = s.bond_pairs[m][0], s.bond_pairs[m][1]
+            if s.bond_intact[m] and (self._is_awake(a) or self._is_awake(b)):  # two sleepers hold still
                 strain, dir_a, dir_b, twist, ra, rb, gap, gap_vel = bond_state(
                     self.x[a], self.q[a], self.v[a], self.w[a], s.bond_attach_a[m],
                     self.x[b], self.q[b], self.v[b], self.w[b], s.bond_attach_b[m], s.bond_rest_length[m])
                 # breaking is measured from the reference state (the settled, self-loaded wall), so
                 # a weak bond is not broken by the weight it already carried when the wall stood
-                bend = bend_angle(dir_a, s.bond_ref_dir_a[m], dir_b, s.bond_ref_dir_b[m])
                 p = s.bond_strength[m]
                 code = 0
                 if s.breaking_enabled[None] == 0:
                     code = 0
                 elif ti.abs(strain - s.bond_ref_strain[m]) > self.eps_break * p:
                     code = 1
-                elif bend > self.bend_break * p:
+                elif bend_exceeds(dir_a, s.bond_ref_dir_a[m], dir_b, s.bond_ref_dir_b[m], self.bend_break * p):
                     code = 2
                 elif ti.abs(twist - s.bond_ref_twist[m]) > self.twist_break * p:
                     code = 3
                 if code != 0:
+                    self._wake(a)
+                    self._wake(b)
                     s.bond_intact[m] = 0
                     s.bond_broken_by[m] = code
                     s.bond_broken_time[m] = s.time[None]
@@ -203,9 +325,18 @@ class Solver:
 
     @ti.func
     def _element_forces(self, feed: ti.template()):
-        s = self.state
         for i in range(self.n):
+            if self._is_awake(i):
+                self._element_force(i, feed)
+
+    @ti.func
+    def _element_force(self, i, feed: ti.template()):
+        """Gather bond forces, anchor, contacts with elements, balls and the floor on element i; a
+        moving element wakes the sleeping elements it is bonded to or touches."""
+        s = self.state
+        if True:
             xi, vi, wi = self.x[i], self.v[i], self.w[i]
+            moving = vi.norm() >= self.sleep_speed
             force = s.gravity[None] / self.inv_m[i]
             torque = ti.Vector([0.0, 0.0, 0.0])
             e_contact = 0.0
@@ -218,25 +349,26 @@ class Solver:
                     else:
                         force -= s.bond_force_a[m]
                         torque += s.bond_torque_b[m]
+                    if ti.static(self.sleep_on):
+                        if moving:
+                            self._wake(s.bond_pairs[m][1 - s.adj_side[e]])
             if s.elem_anchored[i]:  # a breakable zero-length gap spring to the element's initial point
                 offset = xi - s.elem_anchor_point[i]
                 if s.breaking_enabled[None] and (xi - s.elem_anchor_ref[i]).norm() > self.anchor_break:
                     s.elem_anchored[i] = 0
                 else:
                     force += -self.k_b * offset - self.eta_b * vi
-            ci = s.elem_cell[i]
-            for nbr in range(27):  # a run-time loop: unrolling it 27x made compilation take ~40 s
-                cc = ci + ti.Vector([nbr % 3 - 1, (nbr // 3) % 3 - 1, nbr // 9 - 1])
-                h = hash_cell(cc, self.nb)
-                for slot in range(s.bucket_start[h], s.bucket_start[h] + s.bucket_count[h]):
-                    j = s.sorted_elem[slot]
-                    if j != i and same_cell(s.elem_cell[j], cc):
-                        fc, tc = sphere_contact(xi, vi, wi, self.r, self.x[j], self.v[j], self.w[j], self.r,
-                                                self.k_c, self.eta_cn, self.eta_ct, self.mu)
-                        force += fc
-                        torque += tc
-                        if ti.static(feed):  # each element of a pair takes half the contact spring's energy
-                            e_contact += 0.5 * contact_energy(xi, self.r, self.x[j], self.r, self.k_c)
+            for slot in range(s.nbr_count[i]):
+                j = s.nbr_list[i, slot]
+                if ti.static(self.sleep_on):
+                    if moving and (self.x[j] - xi).norm() < 2.0 * self.r:
+                        self._wake(j)
+                fc, tc = sphere_contact(xi, vi, wi, self.r, self.x[j], self.v[j], self.w[j], self.r,
+                                        self.k_c, self.eta_cn, self.eta_ct, self.mu)
+                force += fc
+                torque += tc
+                if ti.static(feed):  # each element of a pair takes half the contact spring's energy
+                    e_contact += 0.5 * contact_energy(xi, self.r, self.x[j], self.r, self.k_c)
             for k in range(self.b):
                 if s.ball_active[k]:
                     fc, tc = sphere_contact(xi, vi, wi, self.r, self.bx[k], self.bv[k], self.bw[k], self.br[k],
@@ -265,7 +397,7 @@ class Solver:
                 xk, vk, wk, rk = self.bx[k], self.bv[k], self.bw[k], self.br[k]
                 force = s.gravity[None] / self.b_inv_m[k]
                 torque = ti.Vector([0.0, 0.0, 0.0])
-                reach = rk + self.r
+                reach = rk + self.r + 0.5 * self.skin  # elements may be half a skin from where they were hashed
                 lo = ti.cast(ti.floor((xk - reach) / self.cell_size), ti.i32)
                 hi = ti.cast(ti.floor((xk + reach) / self.cell_size), ti.i32)
                 for cx in range(lo[0], hi[0] + 1):
@@ -276,6 +408,7 @@ class Solver:
                             for slot in range(s.bucket_start[h], s.bucket_start[h] + s.bucket_count[h]):
                                 j = s.sorted_elem[slot]
                                 if same_cell(s.elem_cell[j], cc):
+                                    self._wake(j)  # within reach of a ball
                                     fc, tc = sphere_contact(xk, vk, wk, rk, self.x[j], self.v[j], self.w[j], self.r,
                                                             self.k_c, self.eta_cn, self.eta_ct, self.mu)
                                     force += fc

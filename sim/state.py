@@ -14,6 +14,12 @@ from .model import Model, shot_arrays
 from .bonds import CRITERIA  # noqa: F401  (re-exported: the codes of bond_broken_by)
 
 
+# Spheres of radius r whose centres lie within 2r + skin (skin <= r) of a centre: at most
+# 0.74 x ((3r + r) / r)^3 ~ 47 by packing density, ~28 for the default skin; 48 never overflows
+# without deep overlaps (an overflow is counted in nbr_overflow and reported by check_health)
+NEIGHBOUR_CAPACITY = 48
+
+
 def _next_pow2(n: int) -> int:
     return 1 << max(6, int(n - 1).bit_length())
 
@@ -81,6 +87,16 @@ class State:
         self.bucket_start = ti.field(ti.i32, self.n_buckets)
         self.bucket_cursor = ti.field(ti.i32, self.n_buckets)
         self.sorted_elem = ti.field(ti.i32, n)
+        # Verlet neighbour lists: each element's neighbours within contact range + skin when the
+        # grid was last built; valid until some element has moved half the skin since
+        self.nbr_capacity = NEIGHBOUR_CAPACITY
+        self.nbr_count = ti.field(ti.i32, n)
+        self.nbr_list = ti.field(ti.i32, (n, NEIGHBOUR_CAPACITY))
+        self.pos_at_build = ti.Vector.field(3, float, n)
+        self.max_drift2 = ti.field(float, ())   # largest squared move since the build, m^2
+        self.grid_stale = ti.field(ti.i32, ())  # 1: rebuild grid and lists before the next forces
+        self.grid_builds = ti.field(ti.i32, ())  # rebuilds so far (benchmarks and tests)
+        self.nbr_overflow = ti.field(ti.i32, ())  # most neighbours an element had beyond capacity
         # scalars the user may change while running (0-D fields: read by kernels at run time)
         self.time = ti.field(float, ())
         self.step_index = ti.field(ti.i32, ())  # i32: software Vulkan has no 64-bit integers
@@ -91,6 +107,11 @@ class State:
         # it) records each element's peak contact spring energy, J, which the debris kernel reads
         self.debris_feed_on = False
         self.elem_contact_peak = ti.field(float, n)
+        # sleeping (sim.sleep): 1 = integrated; elem_wake collects this step's wake-ups
+        self.elem_awake = ti.field(ti.i32, n)
+        self.elem_wake = ti.field(ti.i32, n)
+        self.elem_still_steps = ti.field(ti.i32, n)
+        self.sleep_enabled = ti.field(ti.i32, ())  # 0 while settling
         self.steps = 0
         self.reset()
 
@@ -144,6 +165,13 @@ class State:
         self.breaking_enabled[None] = 1
         self.drag_per_s[None] = 0.0
         self.elem_contact_peak.fill(0.0)
+        self.grid_stale[None] = 1
+        self.grid_builds[None] = 0
+        self.elem_awake.fill(1)
+        self.elem_wake.fill(0)
+        self.elem_still_steps.fill(0)
+        self.sleep_enabled[None] = 1
+        self.nbr_overflow[None] = 0
         self.gravity[None] = sc.sim.gravity_m_s2
         self.steps = 0
 
@@ -157,6 +185,8 @@ class State:
     def load_pose(self, pose: dict):
         for name in self.POSE:
             getattr(self, name).from_numpy(pose[name])
+        self.grid_stale[None] = 1
+        self.elem_awake.fill(1)
 
     @property
     def _np_float(self):

@@ -176,7 +176,8 @@ def test_debris_off_launch_no_kernel():
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     off, on = out["false"], out["true"]
     per_3_frames = 3 * load_scene(SCENES / "tiny_wall.toml").steps_per_frame
-    # debris off: exactly one step kernel launch per step, nothing else at all
-    assert off["launches"] == {"_step_kernel": per_3_frames}
+    # debris off: exactly one step-loop launch per frame (the 120-element wall steps serially, a
+    # frame's steps in one launch), nothing else at all; and as many steps as the frames need
+    assert off["launches"] == {"_steps_serial": 3} and off["steps"] == 4 * per_3_frames // 3
     # debris on: the same, plus one debris kernel launch per frame
-    assert on["launches"]["_step_kernel"] == per_3_frames and on["launches"]["_advance"] == 3
+    assert on["launches"]["_steps_serial"] == 3 and on["launches"]["_advance"] == 3

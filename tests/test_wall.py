@@ -11,7 +11,8 @@ STRIP = dict(size_m=(0.3, 1.0, 0.08), elements=614)
 
 @pytest.fixture(scope="module")
 def standing():
-    sim = Simulation.from_scene(Scene(wall=WallSpec(**STRIP), sim=SimSpec(frame_rate_hz=20.0)), arch="cpu")
+    # sleeping off: the settled wall would start asleep and stand trivially
+    sim = Simulation.from_scene(Scene(wall=WallSpec(**STRIP), sim=SimSpec(frame_rate_hz=20.0, sleep=False)), arch="cpu")
     for _ in range(8):  # 0.4 s
         sim.step_frame()
     return sim
@@ -49,8 +50,9 @@ def test_weak_bonds_survive_the_walls_own_weight_after_settling(settle_s, expect
     """p_i = 0.001 (the paper's weakest level): after settling, breaking is measured from the loaded
     wall, so nothing breaks without a hit; measured from the unloaded packing, gravity alone snaps them."""
     from sim import FractureSpec
+    # sleeping off: a settled wall starts asleep, which would hide a wall that is not at rest
     scene = Scene(wall=WallSpec(**STRIP, settle_s=settle_s), fracture=FractureSpec(uniform_strength=0.001),
-                  sim=SimSpec(frame_rate_hz=20.0))
+                  sim=SimSpec(frame_rate_hz=20.0, sleep=False))
     sim = Simulation.from_scene(scene, arch="cpu")
     for _ in range(3):  # 0.15 s
         sim.step_frame()

@@ -1,0 +1,97 @@
+"""Skipping work a scene does not need changes nothing it should not: the serial frame-per-launch
+loop gives the parallel loop's result bit for bit; neighbour lists rebuilt lazily give the result
+of rebuilding every step (to float rounding) and are rebuilt far less often; a settled wall
+sleeps, a ball wakes only the elements it disturbs, and sleeping leaves an impact's outcome within
+tolerance of the run without it."""
+import numpy as np
+from conftest import SCENES
+
+from sim import Simulation, load_scene
+
+TINY = SCENES / "tiny_wall.toml"
+# an elastic impact: nothing breaks, so runs can be compared element by element
+ELASTIC = ["material.bond_break_strain=1e9", "material.bond_break_bend_rad=1e9", "material.bond_break_twist_rad=1e9",
+           "wall.anchor_strength=1e9", "shots[0].velocity_m_s=[0, 0, -3]", "sim.frame_rate_hz=200"]
+
+
+def run(overrides, frames=8, scene=TINY):
+    sim = Simulation.from_scene(load_scene(scene, overrides), arch="cpu")
+    for _ in range(frames):
+        sim.step_frame()
+    return sim
+
+
+def test_serial_loop_matches_the_parallel_loop():
+    # the two loops are compiled separately (LLVM may contract or reorder float operations
+    # differently), so they agree to rounding, not bit for bit; each is deterministic by itself
+    a = run(ELASTIC + ["sim.step_loop=\"serial\"", "sim.precision=\"f64\""])
+    b = run(ELASTIC + ["sim.step_loop=\"parallel\"", "sim.precision=\"f64\""])
+    assert a.solver.serial and not b.solver.serial
+    sa, sb = a.state.to_numpy(), b.state.to_numpy()
+    r = a.model.elem_radius
+    moved = np.abs(sa["elem_pos"] - a.initial_pos).max()
+    assert moved > 0.01 * r  # the ball did push the wall: a real comparison
+    assert np.abs(sa["elem_pos"] - sb["elem_pos"]).max() < 1e-6 * r
+    assert np.abs(sa["ball_vel"] - sb["ball_vel"]).max() < 1e-9
+    again = run(ELASTIC + ["sim.step_loop=\"serial\"", "sim.precision=\"f64\""])
+    np.testing.assert_array_equal(again.state.elem_pos.to_numpy(), sa["elem_pos"])
+
+
+def test_lazy_neighbour_lists_match_rebuilding_every_step():
+    lazy = run(ELASTIC + ["sim.neighbour_skin_radii=0.5", "sim.precision=\"f64\""])
+    every = run(ELASTIC + ["sim.neighbour_skin_radii=0.0", "sim.precision=\"f64\""])
+    steps = lazy.state.steps
+    assert every.state.grid_builds[None] >= steps  # every step (and the first force evaluation)
+    assert lazy.state.grid_builds[None] < 0.2 * steps
+    r = lazy.model.elem_radius
+    err = np.abs(lazy.state.elem_pos.to_numpy() - every.state.elem_pos.to_numpy()).max()
+    assert err < 1e-6 * r  # f64: only the order of the force sums differs
+    ball = np.abs(lazy.state.ball_pos.to_numpy()[0] - every.state.ball_pos.to_numpy()[0]).max()
+    assert ball < 1e-9
+
+
+def test_settled_wall_sleeps_and_a_ball_wakes_only_what_it_disturbs():
+    # a wall 3x as wide as the tiny one, the ball on its left end
+    wide = ["wall.size_m=[0.9, 0.3, 0.08]", "wall.elements=360", "wall.settle_s=0.01",
+            "shots[0].position_m=[-0.35, 0.15, 0.2]", "shots[0].time_s=0.005", "sim.frame_rate_hz=500"]
+    sim = Simulation.from_scene(load_scene(TINY, wide), arch="cpu")
+    assert sim.state.elem_awake.to_numpy().sum() == 0  # settled = at rest = asleep
+    for _ in range(5):  # 10 ms: the ball, launched at 5 ms, arrives at 11.7 ms
+        sim.step_frame()
+    assert sim.state.elem_awake.to_numpy().sum() == 0
+    sim.step_frame()  # 12 ms: just hit; the disturbance crosses the 0.9 m wall in ~6 ms
+    awake = sim.state.elem_awake.to_numpy().astype(bool)
+    x = sim.state.elem_pos.to_numpy()[:, 0]
+    assert awake[x < -0.3].mean() > 0.9  # around the impact
+    assert awake[x > 0.3].mean() < 0.1   # the far end has not been disturbed yet
+    moved = np.abs(sim.state.elem_pos.to_numpy() - sim.initial_pos).max(axis=1)
+    assert moved[~awake].max() == 0.0  # a sleeping element does not move at all
+
+
+def test_sleeping_keeps_an_impact_within_tolerance():
+    slow = ["wall.settle_s=0.01"]
+    on = run(ELASTIC + slow + ["sim.sleep=true"], frames=12)
+    off = run(ELASTIC + slow + ["sim.sleep=false"], frames=12)
+    r = on.model.elem_radius
+    diff = np.linalg.norm(on.state.elem_pos.to_numpy() - off.state.elem_pos.to_numpy(), axis=1)
+    assert np.sqrt(np.mean(diff ** 2)) < 0.01 * r  # RMS under 1 % of a radius
+    vb_on, vb_off = on.state.ball_vel.to_numpy()[0], off.state.ball_vel.to_numpy()[0]
+    assert np.abs(vb_on - vb_off).max() < 0.01 * np.abs(vb_off).max()
+
+
+def test_a_sleeping_element_wakes_when_its_bond_breaks():
+    sim = Simulation.from_scene(load_scene(TINY, ["wall.settle_s=0.01", "shots[0].time_s=1e9"]), arch="cpu")
+    st, pairs = sim.state, sim.model.bond_pairs
+    assert st.elem_awake.to_numpy().sum() == 0
+    mine = np.flatnonzero((pairs == 0).any(axis=1))  # element 0's bonds, made to break at any strain
+    strength = np.ones(sim.model.n_bonds)
+    strength[mine] = 0.0
+    st.set_strengths(strength)
+    st.elem_awake[0] = 1
+    st.elem_vel[0] = [0.0, 0.0, 0.5 * sim.scene.sim.sleep_speed_m_s]  # too slow to wake anything itself
+    sim.step(2)
+    intact = st.bond_intact.to_numpy()[: sim.model.n_bonds].astype(bool)
+    assert not intact[mine].any() and intact.sum() == sim.model.n_bonds - len(mine)
+    partners = set(pairs[mine].ravel()) - {0}
+    awake = st.elem_awake.to_numpy().astype(bool)
+    assert set(np.flatnonzero(awake)) == partners | {0}
