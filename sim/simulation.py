@@ -141,6 +141,12 @@ class Simulation:
             rows = np.flatnonzero(~np.isfinite(values).all(axis=1))
             if len(rows):
                 bad[name] = rows
+        overflow = int(st.nbr_overflow[None])
+        if overflow:
+            raise SimulationDiverged(
+                f"by step {st.steps} (t = {self.time_s:.6g} s) an element had {overflow} more neighbours within "
+                f"2 r + skin than its list holds ({st.nbr_capacity}): elements overlap deeply, so contacts were "
+                f"missed; reduce sim.neighbour_skin_radii or the initial overlaps", st.steps, {"neighbour overflow": overflow})
         speed = np.linalg.norm(vel, axis=1)
         limit = self.speed_limit_m_s()
         fast = np.flatnonzero(speed > limit)

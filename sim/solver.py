@@ -76,11 +76,13 @@ class Solver:
     # ------------------------------------------------------------------ public
     def step(self, count: int = 1):
         feed = self.state.debris_feed_on
-        if self.verlet and not self.forces_valid:
-            self._step_kernel(0, feed)  # forces only, so the first half kick has them
-        if self.serial:
-            self._steps_serial(count, feed)
+        if self.serial:  # one kernel for both calls: each compiled kernel costs seconds
+            if self.verlet and not self.forces_valid:
+                self._steps_serial(1, 0, feed)  # forces only, so the first half kick has them
+            self._steps_serial(count, 1, feed)
         else:
+            if self.verlet and not self.forces_valid:
+                self._step_kernel(0, feed)
             for _ in range(count):
                 self._step_kernel(1, feed)
         self.forces_valid = True
@@ -118,12 +120,12 @@ class Solver:
         self._one_step(advance, feed)
 
     @ti.kernel
-    def _steps_serial(self, count: ti.i32, feed: ti.template()):
+    def _steps_serial(self, count: ti.i32, advance: ti.i32, feed: ti.template()):
         # the same step, its loops nested in a serial loop: one launch, one core, no thread-pool
         # round trip per loop (which at a few thousand elements costs more than the loop's work)
         ti.loop_config(serialize=True)
         for _ in range(count):
-            self._one_step(1, feed)
+            self._one_step(advance, feed)
 
     @ti.func
     def _one_step(self, advance, feed: ti.template()):

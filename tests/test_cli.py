@@ -334,3 +334,17 @@ def test_map_flag_groups_the_wall(tmp_path):
     assert summary["shape_iou"] == pytest.approx(summary["hard_elements"] / summary["elements"], abs=0.05)
     bad = shatterbox("run", path, "--frames", "0", "--quiet", "--map", tmp_path / "nope.png")
     assert bad.returncode == 2 and "nope.png" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_run_does_no_rendering_work():
+    """`shatterbox run` builds no Voronoi cells and never imports the renderer or the video writer."""
+    code = ("import sys; import sim.voronoi as v; calls = []; f = v.clipped_voronoi_cells; "
+            "v.clipped_voronoi_cells = lambda *a, **k: calls.append(1) or f(*a, **k); "
+            "from app.cli import main; rc = main(['run', sys.argv[1], '--frames', '1', '--quiet']); "
+            "bad = [m for m in ('app.render', 'app.viewers', 'imageio') if m in sys.modules]; "
+            "print('RESULT', rc, len(calls), bad)")
+    proc = subprocess.run([sys.executable, "-c", code, str(ROOT / "tests" / "scenes" / "tiny_wall.toml")], cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
+    line = [ln for ln in (proc.stdout + proc.stderr).splitlines() if ln.startswith("RESULT")]  # main() sends stdout to stderr
+    assert line, proc.stderr
+    assert line[0] == "RESULT 0 0 []", line[0]  # exit 0, no cells built, no renderer imported

@@ -131,7 +131,9 @@ def _small_wall(shot_speed, damping=True, breakable=True, gravity=False):
     from sim import Scene, Shot, SimSpec, WallSpec, FloorSpec
     scene = Scene(wall=WallSpec(size_m=(0.24, 0.24, 0.08), elements=96, anchor_height_m=0.0, settle_s=0.0),
                   floor=FloorSpec(enabled=False),
-                  sim=SimSpec(frames=30, gravity_m_s2=(0.0, -9.81 if gravity else 0.0, 0.0), seed=3),
+                  # no sleeping: a sleeper is a fixed boundary until woken, so momentum and energy are
+                  # conserved exactly only without it (its error is measured in bench/skipping.py)
+                  sim=SimSpec(frames=30, gravity_m_s2=(0.0, -9.81 if gravity else 0.0, 0.0), seed=3, sleep=False),
                   shots=[Shot(time_s=0.0, position_m=(0.03, 0.15, 0.14), velocity_m_s=(0.0, 0.0, -shot_speed),
                               radius_m=0.05)])
     if not damping:
@@ -169,7 +171,9 @@ def test_momentum_conserved_in_breaking_impact(arch):
     scale = np.linalg.norm(p0)
     assert np.linalg.norm(p1 - p0) / scale < tol(arch, 1e-9, 1e-4)
     lever = scale * 0.3  # momentum x a length of the scene
-    assert np.linalg.norm(L1 - L0) / lever < tol(arch, 1e-9, 1e-4)
+    # f64 conserves it to rounding; f32 (vulkan) drifts by ~1e-4 of it over these 8000 steps
+    # (0.94-1.01e-4 measured with neighbour-list skins of 0, 0.5 and 1 r): float rounding, not physics
+    assert np.linalg.norm(L1 - L0) / lever < tol(arch, 1e-9, 3e-4)
 
 
 def test_energy_conserved_without_damping(arch):
