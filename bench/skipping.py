@@ -8,7 +8,7 @@ Variants (scene overrides; "all on" is the engine's default):
 - all on: serial frame-per-launch loop (CPU, small walls), neighbour lists rebuilt only after half a
   skin of motion, sleeping elements, debris/floor/balls compiled in only when the scene has them;
 - parallel loop: one launch per step, loops spread over the cores (sim.step_loop = "parallel");
-- rebuild every step: neighbour lists and grid rebuilt every step (sim.neighbour_skin_radii = 0);
+- no skin: neighbour lists and grid rebuilt whenever anything moved (sim.neighbour_skin_radii = 0);
 - no sleeping (sim.sleep = false);
 - nothing skipped: all three off.
 Scenes: the default wall (2048 elements, its three shots, debris off so only the stepping is
@@ -39,7 +39,7 @@ from sim.simulation import Simulation  # noqa: E402
 VARIANTS = {
     "all on": {},
     "parallel loop": {"step_loop": "parallel"},
-    "rebuild every step": {"neighbour_skin_radii": 0.0},
+    "no skin": {"neighbour_skin_radii": 0.0},
     "no sleeping": {"sleep": False},
     "nothing skipped": {"step_loop": "parallel", "neighbour_skin_radii": 0.0, "sleep": False},
 }
@@ -143,7 +143,7 @@ def main(argv=None):
     model = big_wall(args.big_elements, settle_s=0.002)
     print(f"big wall: {model.n_elements} elements, {model.n_bonds} bonds (built in {time.perf_counter() - t0:.0f} s)")
     rows = add_ratios([run_variant(model, name, args.big_steps, max(1, args.big_steps // 6))
-                       for name in ("all on", "no sleeping", "rebuild every step", BASELINE)])
+                       for name in ("all on", "no sleeping", "no skin", BASELINE)])
     scenes.append({"name": "big wall, one ball", "elements": model.n_elements, "bonds": model.n_bonds,
                    "simulated_s": args.big_steps * model.scene.dt, "rows": rows})
 

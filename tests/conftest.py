@@ -44,6 +44,12 @@ def arch(request):
     return request.param
 
 
+# Tests of logic that is the same kernel code on every backend (breaking criteria, debris, the
+# firing API) run on cpu only, to keep the suite's time down; the dynamics (free fall, oscillation,
+# contacts, conservation, rendering) run on both backends.
+cpu_only = pytest.mark.parametrize("arch", ["cpu"], indirect=True)
+
+
 @functools.lru_cache(maxsize=None)
 def _offscreen():
     from app.viewers import offscreen_available

@@ -6,7 +6,7 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import ROOT, SCENES, precision_for, tol
+from conftest import ROOT, SCENES, precision_for, tol, cpu_only
 
 from sim import Simulation, load_scene
 from sim.debris import CONTACT_RADIUS, rosin_rammler_cdf
@@ -34,6 +34,7 @@ def break_pair(arch, threshold_j, overrides=()):
     return sim, float(snap["bond_break_energy"][0])
 
 
+@cpu_only
 def test_bond_energy_at_break_is_the_spring_energy(arch):
     sim, energy = break_pair(arch, 1.0)
     k, rest = sim.scene.material.bond_stiffness_n_m, 0.04
@@ -43,6 +44,7 @@ def test_bond_energy_at_break_is_the_spring_energy(arch):
     assert sim.summary()["debris_shed"] == 0  # 1 J is far above the ~1e-4 J each element gets
 
 
+@cpu_only
 @pytest.mark.parametrize("factor, pieces", [(0.9, 10), (1.1, 0)])
 def test_shedding_starts_at_the_threshold(arch, factor, pieces):
     share = 0.5 * 0.5 * 1e6 * (BREAK_STRAIN * 0.04) ** 2  # each element gets half the bond's energy
@@ -73,6 +75,7 @@ def test_sizes_follow_rosin_rammler():
     assert sizes.max() <= 1.0
 
 
+@cpu_only
 def test_more_energy_gives_finer_debris(arch):
     # the pair's elements each get the same known energy E; d_c = 0.3 x 2r x (E_th / E), and the
     # random draws depend only on (seed, element, event, piece): sizes scale with the threshold
@@ -109,6 +112,7 @@ def falling(arch):
     return sim
 
 
+@cpu_only
 def test_debris_fly_ballistically(arch):
     sim = falling(arch)
     x0, v0 = np.array([0.0, 1.8, 0.0]), np.array([0.4, 1.5, -0.3])
@@ -122,6 +126,7 @@ def test_debris_fly_ballistically(arch):
                                atol=tol(arch, 1e-9, 2e-5))
 
 
+@cpu_only
 def test_debris_bounce_then_rest_on_the_floor(arch):
     sim = falling(arch)
     floor, scale, e = 0.5, 0.2, 0.5

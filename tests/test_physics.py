@@ -3,7 +3,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import SCENES, precision_for, tol
+from conftest import SCENES, precision_for, tol, cpu_only
 
 from sim import Simulation, load_scene
 from sim.energy import bond_angles_np
@@ -58,6 +58,7 @@ def test_bond_axial_oscillation_period(arch):
     assert np.abs(stretch).max() == pytest.approx(amplitude, rel=tol(arch, 1e-3, 1e-2))
 
 
+@cpu_only
 @pytest.mark.parametrize("strength", [1.0, 0.5])
 def test_bond_breaks_at_stretch_threshold_times_strength(arch, strength):
     """Peak strain = relative speed / (omega L0); a threshold 1% below it breaks, 1% above does not."""
@@ -87,6 +88,7 @@ def _spin_scene(axis):
     return scene
 
 
+@cpu_only
 @pytest.mark.parametrize("criterion, axis, code", [("bend", (0, 0, 1), 2), ("twist", (1, 0, 0), 3)])
 def test_bond_breaks_at_angle_threshold(arch, criterion, axis, code):
     """Spin one element (perpendicular to the bond: bend; about it: twist). The largest angle of an
@@ -190,6 +192,7 @@ def test_energy_conserved_without_damping(arch):
     assert np.abs(totals - e0).max() / e0 < tol(arch, 2e-4, 2e-3)
 
 
+@cpu_only
 def test_same_seed_same_result(arch):
     runs = []
     for _ in range(2):
@@ -261,6 +264,7 @@ def test_sliding_sphere_rolls_at_five_sevenths(arch):
     assert snap["elem_omega"][0, 2] == pytest.approx(-snap["elem_vel"][0, 0] / r, rel=tol(arch, 5e-3, 1e-2))
 
 
+@cpu_only
 def test_fire_launches_a_ball_now_from_a_free_slot(arch):
     """Interactive shots: `fire` takes the next free slot, launches at the current time and flies."""
     scene = load_scene(SCENES / "falling_sphere.toml")
