@@ -13,7 +13,7 @@ Variants (scene overrides; "all on" is the engine's default):
 - nothing skipped: all three off.
 Scenes: the default wall (2048 elements, its three shots, debris off so only the stepping is
 timed), the first `--seconds` simulated; and a big wall (`--big-elements`, same element size and
-packing density as the paper's) settled and hit by one ball, `--big-steps` steps from the impact.
+packing density as the paper's, gravity off) hit by one ball, `--big-steps` steps from the impact.
 Results are compared with the nothing-skipped run: fraction of bonds broken and the largest
 fragment's mass fraction (chaotic scenes: see bench/work_precision.py for the seed spread).
 """
@@ -32,7 +32,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from bench.results_io import machine, save_results  # noqa: E402
-from sim import Scene, Shot, WallSpec, load_scene  # noqa: E402
+from sim import Scene, Shot, SimSpec, WallSpec, load_scene  # noqa: E402
 from sim.model import build_model  # noqa: E402
 from sim.simulation import Simulation  # noqa: E402
 
@@ -98,7 +98,10 @@ def default_wall(seconds):
 def big_wall(elements, settle_s):
     side = math.sqrt(elements / 2048)  # the paper's 2048 elements per m^2 of a 0.08 m thick wall
     shot = Shot(time_s=0.0, position_m=(0.0, 0.5 * side, 0.12), velocity_m_s=(0.0, 0.0, -15.0))
-    scene = Scene(wall=WallSpec(size_m=(side, side, 0.08), elements=elements, settle_s=settle_s), shots=[shot])
+    # gravity off: the static solve under gravity (sparse CG) takes ~7 minutes at 10^5 elements;
+    # without load the packed wall is already at rest, settles at once and starts asleep
+    scene = Scene(wall=WallSpec(size_m=(side, side, 0.08), elements=elements, settle_s=settle_s), shots=[shot],
+                  sim=SimSpec(gravity_m_s2=(0.0, 0.0, 0.0)))
     return build_model(scene, with_cells=False)
 
 

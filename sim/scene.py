@@ -177,6 +177,7 @@ class SimSpec:
     sleep: bool = param(True, "", "elements that have stayed still stop being integrated until something moving touches them, a ball comes near or one of their bonds breaks (compiled out when false)")
     sleep_speed_m_s: float = param(0.005, "m/s", "sleeping: an element sleeps once its speed and rim speed |omega| r stayed below this for sleep_after_s; moving faster than this, it wakes its sleeping neighbours", lo=0.0)
     sleep_after_s: float = param(0.02, "s", "sleeping: how long an element must stay below sleep_speed_m_s (longer than a bond vibration period, ~1.4 ms by default, so a vibrating element is not caught at a turning point)", lo=0.0, lo_open=True)
+    sleep_wake_load: float = param(0.25, "", "sleeping: a bond with a sleeping end wakes it once the bond has passed this fraction of its breaking thresholds (stretch, bend or twist x p_i), so bonds cannot snap against a sleeper held fixed", lo=0.0, hi=1.0)
     allow_unstable_dt: bool = param(False, "", "accept a dt_s above the stability bound 2 / omega_max the engine computes from the stiffest bond and contact (refused otherwise, with the bound in the message); for stability benchmarks")
 
 

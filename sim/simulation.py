@@ -379,5 +379,8 @@ class Simulation:
             "arch": self.arch,
             "precision": self.precision,
             "integrator": self.scene.sim.integrator,
+            "step_loop": "serial" if self.solver.serial else "parallel",
+            "neighbour_list_builds": int(self.state.grid_builds[None]),
+            "elements_asleep": int(md.n_elements - self.state.elem_awake.to_numpy().sum()),
             "seed": self.scene.sim.seed,
         }

@@ -70,6 +70,7 @@ class Solver:
         self.sleep_on = scene.sim.sleep
         self.sleep_speed = scene.sim.sleep_speed_m_s
         self.sleep_steps = max(1, round(scene.sim.sleep_after_s / self.dt))
+        self.wake_load = scene.sim.sleep_wake_load
         self.forces_valid = False
         self.serial = uses_serial_loop(scene, state.n_elements)
 
@@ -297,18 +298,17 @@ class Solver:
                 strain, dir_a, dir_b, twist, ra, rb, gap, gap_vel = bond_state(
                     self.x[a], self.q[a], self.v[a], self.w[a], s.bond_attach_a[m],
                     self.x[b], self.q[b], self.v[b], self.w[b], s.bond_attach_b[m], s.bond_rest_length[m])
-                # breaking is measured from the reference state (the settled, self-loaded wall), so
-                # a weak bond is not broken by the weight it already carried when the wall stood
                 p = s.bond_strength[m]
                 code = 0
-                if s.breaking_enabled[None] == 0:
-                    code = 0
-                elif ti.abs(strain - s.bond_ref_strain[m]) > self.eps_break * p:
-                    code = 1
-                elif bend_exceeds(dir_a, s.bond_ref_dir_a[m], dir_b, s.bond_ref_dir_b[m], self.bend_break * p):
-                    code = 2
-                elif ti.abs(twist - s.bond_ref_twist[m]) > self.twist_break * p:
-                    code = 3
+                if s.breaking_enabled[None]:
+                    code = self._break_code(m, strain, dir_a, dir_b, twist, p)
+                    if ti.static(self.sleep_on):
+                        # a sleeper is a fixed end: wake it once the bond carries a good part of
+                        # what would break it, so slow creep cannot snap bonds against it
+                        if code == 0 and not (self._is_awake(a) and self._is_awake(b)):
+                            if self._break_code(m, strain, dir_a, dir_b, twist, p * self.wake_load) != 0:
+                                self._wake(a)
+                                self._wake(b)
                 if code != 0:
                     self._wake(a)
                     self._wake(b)
@@ -324,6 +324,21 @@ class Solver:
                     s.bond_force_a[m] = fa
                     s.bond_torque_a[m] = ra.cross(fa) + t_twist
                     s.bond_torque_b[m] = rb.cross(-fa) - t_twist
+
+    @ti.func
+    def _break_code(self, m, strain, dir_a, dir_b, twist, p):
+        """Which criterion (1 stretch, 2 bend, 3 twist; 0 none) bond m passes at strength p,
+        measured from the reference state (the settled, self-loaded wall), so a weak bond is not
+        broken by the weight it already carried when the wall stood."""
+        s = self.state
+        code = 0
+        if ti.abs(strain - s.bond_ref_strain[m]) > self.eps_break * p:
+            code = 1
+        elif bend_exceeds(dir_a, s.bond_ref_dir_a[m], dir_b, s.bond_ref_dir_b[m], self.bend_break * p):
+            code = 2
+        elif ti.abs(twist - s.bond_ref_twist[m]) > self.twist_break * p:
+            code = 3
+        return code
 
     @ti.func
     def _element_forces(self, feed: ti.template()):

@@ -43,7 +43,7 @@ def test_bond_axial_oscillation_period(arch):
     stretch, times = [], []
     for _ in range(1200):  # about 5 periods at 10 steps per frame
         sim.step_frame()
-        p = sim.state.to_numpy()["elem_pos"]
+        p = sim.state.elem_pos.to_numpy()  # one field, not the whole snapshot: this runs 1200 times
         stretch.append(np.linalg.norm(p[1] - p[0]) - rest)
         times.append(sim.time_s)
     stretch, times = np.array(stretch), np.array(times)

@@ -93,3 +93,25 @@ def test_a_sleeping_element_wakes_when_its_bond_breaks():
     partners = set(pairs[mine].ravel()) - {0}
     awake = st.elem_awake.to_numpy().astype(bool)
     assert set(np.flatnonzero(awake)) == partners | {0}
+
+
+def test_a_loaded_bond_wakes_its_sleeping_end():
+    """A sleeper is held fixed: a bond pulled past sim.sleep_wake_load of its breaking threshold by
+    its awake end wakes it (so slow creep cannot snap bonds against it); nothing else wakes."""
+    woken = {}
+    for load in (0.25, 1.0):
+        # a low breaking strain and a high wake speed: the nudge below is about half the threshold, yet
+        # the speed it gives element 0 (< 1 cm/s mid-step) is too low to wake its neighbours by itself
+        sim = Simulation.from_scene(load_scene(TINY, ["wall.settle_s=0.01", "shots[0].time_s=1e9",
+                                                      "material.bond_break_strain=6e-4", "sim.sleep_speed_m_s=0.02",
+                                                      f"sim.sleep_wake_load={load}"]), arch="cpu")
+        st, pairs = sim.state, sim.model.bond_pairs
+        st.elem_awake[0] = 1
+        st.elem_pos[0] = (st.elem_pos.to_numpy()[0] + [1e-5, 0.0, 0.0]).tolist()  # strain <= 3e-4: half the threshold
+        sim.step(1)
+        assert st.bond_intact.to_numpy()[: sim.model.n_bonds].all()
+        partners = set(pairs[(pairs == 0).any(axis=1)].ravel()) - {0}
+        awake = set(np.flatnonzero(st.elem_awake.to_numpy()))
+        assert awake - partners <= {0}
+        woken[load] = awake & partners
+    assert len(woken[0.25]) >= 1 and len(woken[1.0]) == 0
