@@ -98,7 +98,9 @@ def test_failing_run_is_reported_and_the_others_finish(offscreen, folder):
 
 def test_ctrl_c_stops_and_still_writes_the_table(offscreen, folder):
     out = folder / "out"
-    path = write_batch(folder, HEAD.replace(f"frames = {FRAMES}", "frames = 40") + SWEEP)
+    # 400 frames: long enough that the Ctrl-C lands mid-run even though a frame of the tiny wall
+    # now steps in ~25 ms
+    path = write_batch(folder, HEAD.replace(f"frames = {FRAMES}", "frames = 400") + SWEEP)
     proc = subprocess.Popen([sys.executable, "-m", "app.cli", "batch", str(path), "--out", str(out), "--quiet"],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     first_log = out / f"{NAMES[0]}.log"
