@@ -107,7 +107,7 @@ def test_ctrl_c_stops_and_still_writes_the_table(offscreen, folder):
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and "Starting on arch" not in (first_log.read_text() if first_log.exists() else ""):
         time.sleep(0.2)
-    time.sleep(1.0)  # into the recording
+    time.sleep(8.0)  # past the kernel compile (seconds with a cold Taichi cache), into the recording
     proc.send_signal(signal.SIGINT)
     _, stderr = proc.communicate(timeout=180)
     assert proc.returncode == 130, stderr
