@@ -351,60 +351,59 @@ class Solver:
         """Gather bond forces, anchor, contacts with elements, balls and the floor on element i; a
         moving element wakes the sleeping elements it is bonded to or touches."""
         s = self.state
-        if True:
-            xi, vi, wi = self.x[i], self.v[i], self.w[i]
-            moving = vi.norm() >= self.sleep_speed
-            force = s.gravity[None] / self.inv_m[i]
-            torque = ti.Vector([0.0, 0.0, 0.0])
-            e_contact = 0.0
-            for e in range(s.adj_offset[i], s.adj_offset[i + 1]):
-                m = s.adj_bond[e]
-                if s.bond_intact[m]:
-                    if s.adj_side[e] == 0:
-                        force += s.bond_force_a[m]
-                        torque += s.bond_torque_a[m]
-                    else:
-                        force -= s.bond_force_a[m]
-                        torque += s.bond_torque_b[m]
-                    if ti.static(self.sleep_on):
-                        if moving:
-                            self._wake(s.bond_pairs[m][1 - s.adj_side[e]])
-            if s.elem_anchored[i]:  # a breakable zero-length gap spring to the element's initial point
-                offset = xi - s.elem_anchor_point[i]
-                if s.breaking_enabled[None] and (xi - s.elem_anchor_ref[i]).norm() > self.anchor_break:
-                    s.elem_anchored[i] = 0
+        xi, vi, wi = self.x[i], self.v[i], self.w[i]
+        moving = vi.norm() >= self.sleep_speed
+        force = s.gravity[None] / self.inv_m[i]
+        torque = ti.Vector([0.0, 0.0, 0.0])
+        e_contact = 0.0
+        for e in range(s.adj_offset[i], s.adj_offset[i + 1]):
+            m = s.adj_bond[e]
+            if s.bond_intact[m]:
+                if s.adj_side[e] == 0:
+                    force += s.bond_force_a[m]
+                    torque += s.bond_torque_a[m]
                 else:
-                    force += -self.k_b * offset - self.eta_b * vi
-            for slot in range(s.nbr_count[i]):
-                j = s.nbr_list[i, slot]
+                    force -= s.bond_force_a[m]
+                    torque += s.bond_torque_b[m]
                 if ti.static(self.sleep_on):
-                    if moving and (self.x[j] - xi).norm() < 2.0 * self.r:
-                        self._wake(j)
-                fc, tc = sphere_contact(xi, vi, wi, self.r, self.x[j], self.v[j], self.w[j], self.r,
+                    if moving:
+                        self._wake(s.bond_pairs[m][1 - s.adj_side[e]])
+        if s.elem_anchored[i]:  # a breakable zero-length gap spring to the element's initial point
+            offset = xi - s.elem_anchor_point[i]
+            if s.breaking_enabled[None] and (xi - s.elem_anchor_ref[i]).norm() > self.anchor_break:
+                s.elem_anchored[i] = 0
+            else:
+                force += -self.k_b * offset - self.eta_b * vi
+        for slot in range(s.nbr_count[i]):
+            j = s.nbr_list[i, slot]
+            if ti.static(self.sleep_on):
+                if moving and (self.x[j] - xi).norm() < 2.0 * self.r:
+                    self._wake(j)
+            fc, tc = sphere_contact(xi, vi, wi, self.r, self.x[j], self.v[j], self.w[j], self.r,
+                                    self.k_c, self.eta_cn, self.eta_ct, self.mu)
+            force += fc
+            torque += tc
+            if ti.static(feed):  # each element of a pair takes half the contact spring's energy
+                e_contact += 0.5 * contact_energy(xi, self.r, self.x[j], self.r, self.k_c)
+        for k in range(self.b):
+            if s.ball_active[k]:
+                fc, tc = sphere_contact(xi, vi, wi, self.r, self.bx[k], self.bv[k], self.bw[k], self.br[k],
                                         self.k_c, self.eta_cn, self.eta_ct, self.mu)
                 force += fc
                 torque += tc
-                if ti.static(feed):  # each element of a pair takes half the contact spring's energy
-                    e_contact += 0.5 * contact_energy(xi, self.r, self.x[j], self.r, self.k_c)
-            for k in range(self.b):
-                if s.ball_active[k]:
-                    fc, tc = sphere_contact(xi, vi, wi, self.r, self.bx[k], self.bv[k], self.bw[k], self.br[k],
-                                            self.k_c, self.eta_cn, self.eta_ct, self.mu)
-                    force += fc
-                    torque += tc
-                    if ti.static(feed):  # a ball is one rigid body: the element takes all of it
-                        e_contact += contact_energy(xi, self.r, self.bx[k], self.br[k], self.k_c)
-            if ti.static(self.floor_on):
-                fc, tc = floor_contact(xi, vi, wi, self.r, self.floor_y, self.k_f, self.eta_fn, self.eta_ft, self.mu_f)
-                force += fc
-                torque += tc
-                if ti.static(feed):
-                    dip = ti.max(0.0, self.r - (xi[1] - self.floor_y))
-                    e_contact += 0.5 * self.k_f * dip * dip
+                if ti.static(feed):  # a ball is one rigid body: the element takes all of it
+                    e_contact += contact_energy(xi, self.r, self.bx[k], self.br[k], self.k_c)
+        if ti.static(self.floor_on):
+            fc, tc = floor_contact(xi, vi, wi, self.r, self.floor_y, self.k_f, self.eta_fn, self.eta_ft, self.mu_f)
+            force += fc
+            torque += tc
             if ti.static(feed):
-                s.elem_contact_peak[i] = ti.max(s.elem_contact_peak[i], e_contact)
-            self.f[i] = force
-            self.tq[i] = torque
+                dip = ti.max(0.0, self.r - (xi[1] - self.floor_y))
+                e_contact += 0.5 * self.k_f * dip * dip
+        if ti.static(feed):
+            s.elem_contact_peak[i] = ti.max(s.elem_contact_peak[i], e_contact)
+        self.f[i] = force
+        self.tq[i] = torque
 
     @ti.func
     def _ball_forces(self):
