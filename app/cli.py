@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
+import threading
 
 from sim.scene import SceneError
 
@@ -138,9 +140,19 @@ def _cmd_batch(args) -> int:
     return batch_command(args)
 
 
+def _take_ctrl_c():
+    """Make SIGINT raise KeyboardInterrupt even when it came in ignored: a non-interactive shell
+    starts `cmd &` with SIGINT ignored, and Python keeps that, so a background batch (or a batch's
+    own runs, which it stops with SIGINT) would otherwise run on and lose the promise that an
+    interrupt still leaves a playable video, a summary and the table."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    _take_ctrl_c()
     # Taichi prints banners to stdout (on import and on every ti.init); send everything to stderr
     # and keep the real stdout for the command's own output, so `shatterbox run S > out.json` is JSON
     sys.stdout.flush()

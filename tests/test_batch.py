@@ -101,13 +101,16 @@ def test_ctrl_c_stops_and_still_writes_the_table(offscreen, folder):
     # 400 frames: long enough that the Ctrl-C lands mid-run even though a frame of the tiny wall
     # now steps in ~25 ms
     path = write_batch(folder, HEAD.replace(f"frames = {FRAMES}", "frames = 400") + SWEEP)
+    # started with SIGINT ignored, as a non-interactive shell starts `shatterbox batch ... &`: the
+    # batch and its runs must take the interrupt anyway
     proc = subprocess.Popen([sys.executable, "-m", "app.cli", "batch", str(path), "--out", str(out), "--quiet"],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
     first_log = out / f"{NAMES[0]}.log"
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and "Starting on arch" not in (first_log.read_text() if first_log.exists() else ""):
         time.sleep(0.2)
-    time.sleep(8.0)  # past the kernel compile (seconds with a cold Taichi cache), into the recording
+    time.sleep(2.0)  # into the compile or the recording: either way the run ends interrupted
     proc.send_signal(signal.SIGINT)
     _, stderr = proc.communicate(timeout=180)
     assert proc.returncode == 130, stderr
