@@ -18,3 +18,21 @@ def save_results(name: str, data: dict) -> Path:
     path = RESULTS / f"{name}.json"
     path.write_text(json.dumps(data, indent=1))
     return path
+
+
+def figure(*subplots, **kwargs):
+    """A matplotlib figure and axes drawn off screen (Agg): `fig, ax = figure(figsize=(6, 4))`."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    kwargs.setdefault("dpi", 120)
+    return plt.subplots(*subplots, **kwargs)
+
+
+def save_figure(fig, path: Path):
+    """Lay out, write (making the folder) and free the figure."""
+    import matplotlib.pyplot as plt
+    fig.tight_layout()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)

@@ -31,7 +31,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from bench.results_io import machine, save_results  # noqa: E402
+from bench.results_io import figure, machine, save_figure, save_results  # noqa: E402
 from sim import Scene, Shot, SimSpec, WallSpec, load_scene  # noqa: E402
 from sim.model import build_model  # noqa: E402
 from sim.simulation import Simulation  # noqa: E402
@@ -106,10 +106,7 @@ def big_wall(elements, settle_s):
 
 
 def plot(scenes, path):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(1, len(scenes), figsize=(5.5 * len(scenes), 3.6), dpi=120, squeeze=False)
+    fig, axes = figure(1, len(scenes), figsize=(5.5 * len(scenes), 3.6), dpi=120, squeeze=False)
     for ax, sc in zip(axes[0], scenes):
         names = [r["variant"] for r in sc["rows"]]
         ax.barh(names, [r["speedup_vs_nothing_skipped"] for r in sc["rows"]], color="#b5533c")
@@ -117,8 +114,7 @@ def plot(scenes, path):
         ax.set_xlabel("speed-up over nothing skipped (x)")
         ax.set_title(f"{sc['name']} ({sc['elements']} elements)")
         ax.invert_yaxis()
-    fig.tight_layout()
-    fig.savefig(path)
+    save_figure(fig, path)
 
 
 def main(argv=None):

@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from sim import load_scene  # noqa: E402
-from bench.results_io import machine, save_results  # noqa: E402
+from bench.results_io import figure, machine, save_figure, save_results  # noqa: E402
 from sim.model import build_model  # noqa: E402
 from sim.simulation import Simulation, SimulationDiverged  # noqa: E402
 
@@ -121,11 +121,8 @@ def closed_system_drift(steps):
 
 
 def plot(rows, path):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     k = [r["stiffness_factor"] * K_DEFAULT for r in rows]
-    fig, ax = plt.subplots(figsize=(6, 4), dpi=120)
+    fig, ax = figure(figsize=(6, 4))
     ax.loglog(k, [r["bound_s"] for r in rows], "k--", label="engine bound 2/omega_max")
     ax.loglog(k, [r["largest_stable_s"] or np.nan for r in rows], "o-", label="largest stable dt (measured)")
     ax.set_xlabel("bond and contact stiffness (N/m)")
@@ -133,8 +130,7 @@ def plot(rows, path):
     ax.set_title("120-element wall, 15 m/s ball, 0.1 s")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(path)
+    save_figure(fig, path)
 
 
 def main(argv=None):

@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from sim import Scene, Shot, WallSpec  # noqa: E402
-from bench.results_io import machine, save_results  # noqa: E402
+from bench.results_io import figure, machine, save_figure, save_results  # noqa: E402
 from sim.model import build_model  # noqa: E402
 from sim.simulation import Simulation  # noqa: E402
 
@@ -82,18 +82,14 @@ def render_rate(frames: int = 6):
 
 
 def plot(rows, path):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(6, 4), dpi=120)
+    fig, ax = figure(figsize=(6, 4))
     n = [r["elements"] for r in rows]
     ax.loglog(n, [r["element_steps_per_s"] for r in rows], "o-", label="element-steps / s")
     ax.set_xlabel("elements")
     ax.set_ylabel("element-steps per second")
     ax.set_title("EDEM stepping on arch cpu (2 cores)")
     ax.grid(True, which="both", alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path)
+    save_figure(fig, path)
 
 
 def main(argv=None):

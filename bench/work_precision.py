@@ -52,7 +52,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from bench.results_io import machine, save_results  # noqa: E402
+from bench.results_io import figure, machine, save_figure, save_results  # noqa: E402
 
 ELASTIC_SCENE = ROOT / "tests" / "scenes" / "tiny_wall.toml"
 FRACTURE_SCENE = ROOT / "scenes" / "default.toml"
@@ -340,13 +340,11 @@ def markdown_table(rows) -> str:
 
 
 def plot(rows, spread, path: Path, title: str):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     measures = {**ELASTIC_MEASURES, **FRACTURE_MEASURES}
     colours = {("verlet", "f32"): "tab:blue", ("verlet", "f64"): "tab:cyan",
                ("euler", "f32"): "tab:red", ("euler", "f64"): "tab:orange"}
-    fig, axes = plt.subplots(2, 3, figsize=(15, 8.5), dpi=110)
+    from matplotlib.ticker import FuncFormatter
+    fig, axes = figure(2, 3, figsize=(15, 8.5), dpi=110)
     for ax, (m, name) in zip(axes.flat, measures.items()):
         scene = "elastic" if m in ELASTIC_MEASURES else "fracture"
         t = np.array([r[scene]["wall_s"] for r in rows], dtype=float)
@@ -377,7 +375,7 @@ def plot(rows, spread, path: Path, title: str):
             ax.text(0.01, 0.02, "error 0: drawn at the bottom line", transform=ax.transAxes, fontsize=7, color="grey")
         ax.set_xscale("log")
         ax.set_yscale("log")
-        plain = matplotlib.ticker.FuncFormatter(lambda v, _: f"{v:g}")  # the runs span under a decade
+        plain = FuncFormatter(lambda v, _: f"{v:g}")  # the runs span under a decade
         ax.xaxis.set_major_formatter(plain)
         ax.xaxis.set_minor_formatter(plain)
         ax.set_xlabel(f"wall time of the {scene} run (s)")
@@ -386,10 +384,7 @@ def plot(rows, spread, path: Path, title: str):
     axes.flat[0].legend(fontsize=7, loc="best")
     axes.flat[2].legend(fontsize=7, loc="best")
     fig.suptitle(title, fontsize=11)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 # --- main ----------------------------------------------------------------------------------------

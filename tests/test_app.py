@@ -5,16 +5,13 @@ a screenshot shows the wall and the panel, Esc quits cleanly.
 Needs Xvfb, xdotool and Vulkan (Debian: xvfb xdotool mesa-vulkan-drivers); skipped without them,
 failed instead when SHATTERBOX_REQUIRE_APP=1 (CI sets it).
 """
-import json
 import os
 import shutil
-import subprocess
-import sys
 import time
 
 import numpy as np
 import pytest
-from conftest import ROOT, SCENES, require_offscreen
+from conftest import SCENES, require_offscreen
 
 W, H = 960, 540
 
@@ -31,81 +28,16 @@ def display():
     _require("Xvfb")
     _require("xdotool")
     require_offscreen()
-    read, write = os.pipe()
-    xvfb = subprocess.Popen(["Xvfb", "-displayfd", str(write), "-screen", "0", "1280x800x24", "-nolisten", "tcp"],
-                            pass_fds=(write,), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    os.close(write)
-    number = b""
-    while not number.endswith(b"\n"):  # Xvfb writes the display number once it accepts clients
-        chunk = os.read(read, 16)
-        if not chunk:
-            pytest.fail("Xvfb did not start")
-        number += chunk
-    yield f":{number.decode().strip()}"
-    xvfb.terminate()  # the pipe stays open until here: Xvfb exits if it cannot write to it
-    xvfb.wait(timeout=10)
-    os.close(read)
-
-
-class App:
-    """One app process on the virtual display, and xdotool to drive it."""
-
-    def __init__(self, display, tmp_path):
-        self.env = {**os.environ, "DISPLAY": display}
-        self.status_path = tmp_path / "status.json"
-        self.out = tmp_path / "out"
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "app.cli", "app", str(SCENES / "app_wall.toml"), "--paused", "--size", f"{W}x{H}",
-             "--status-file", str(self.status_path), "--out-dir", str(self.out)],
-            cwd=ROOT, env=self.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        self.wait_for(lambda s: s["frame"] >= 5, timeout=240)
-        self.origin = self._window_origin()
-
-    def _window_origin(self):
-        wid = self.xdo("search", "--sync", "--name", "Shatterbox").split()[0]
-        geometry = self.xdo("getwindowgeometry", wid)
-        x, y = geometry.split("Position:")[1].split("(")[0].strip().split(",")
-        return int(x), int(y)
-
-    def xdo(self, *args) -> str:
-        return subprocess.run(["xdotool", *args], env=self.env, capture_output=True, text=True, timeout=30,
-                              check=True).stdout
-
-    def status(self) -> dict:
-        return json.loads(self.status_path.read_text())
-
-    def wait_for(self, condition, timeout=60.0) -> dict:
-        end = time.time() + timeout
-        while time.time() < end:
-            if self.proc.poll() is not None:
-                raise AssertionError(f"the app exited ({self.proc.returncode}):\n{self.proc.stdout.read()}")
-            try:
-                s = self.status()
-                if condition(s):
-                    return s
-            except (OSError, ValueError):
-                pass
-            time.sleep(0.2)
-        raise AssertionError(f"timed out; last status: {self.status() if self.status_path.exists() else None}")
-
-    def move(self, x, y):
-        self.xdo("mousemove", str(self.origin[0] + int(x)), str(self.origin[1] + int(y)))
-
-    def key(self, name, settle=0.6):
-        frame = self.status()["frame"]
-        self.xdo("key", name)
-        self.wait_for(lambda s: s["frame"] > frame + 2)  # the window has seen it
-        time.sleep(settle)
-
-    def close(self):
-        if self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait(timeout=10)
+    from app.xdriver import VirtualDisplay
+    with VirtualDisplay("1280x800x24") as d:
+        yield d
 
 
 @pytest.fixture(scope="module")
 def app(display, tmp_path_factory):
-    a = App(display, tmp_path_factory.mktemp("app"))
+    from app.xdriver import AppDriver
+    a = AppDriver([SCENES / "app_wall.toml", "--paused", "--size", f"{W}x{H}"], display,
+                  tmp_path_factory.mktemp("app"))
     yield a
     a.close()
 
