@@ -6,11 +6,12 @@ bench/results/skipping.json and docs/img/skipping.png.
 
 Variants (scene overrides; "all on" is the engine's default):
 - all on: serial frame-per-launch loop (CPU, small walls), neighbour lists rebuilt only after half a
-  skin of motion, sleeping elements, debris/floor/balls compiled in only when the scene has them;
+  skin of motion, sleeping elements, broken bonds compacted out of the bond loop, debris/floor/balls compiled in only when the scene has them;
 - parallel loop: one launch per step, loops spread over the cores (sim.step_loop = "parallel");
 - no skin: neighbour lists and grid rebuilt whenever anything moved (sim.neighbour_skin_radii = 0);
 - no sleeping (sim.sleep = false);
-- nothing skipped: all three off.
+- no compaction: broken bonds stay in the bond loop behind their intact test (sim.bond_compaction = 0);
+- nothing skipped: all four off.
 Scenes: the default wall (2048 elements, its three shots, debris off so only the stepping is
 timed), the first `--seconds` simulated; and a big wall (`--big-elements`, same element size and
 packing density as the paper's, gravity off) hit by one ball, `--big-steps` steps from the impact.
@@ -41,7 +42,8 @@ VARIANTS = {
     "parallel loop": {"step_loop": "parallel"},
     "no skin": {"neighbour_skin_radii": 0.0},
     "no sleeping": {"sleep": False},
-    "nothing skipped": {"step_loop": "parallel", "neighbour_skin_radii": 0.0, "sleep": False},
+    "no compaction": {"bond_compaction": 0.0},
+    "nothing skipped": {"step_loop": "parallel", "neighbour_skin_radii": 0.0, "sleep": False, "bond_compaction": 0.0},
 }
 BASELINE = "nothing skipped"
 

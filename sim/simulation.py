@@ -382,5 +382,7 @@ class Simulation:
             "step_loop": "serial" if self.solver.serial else "parallel",
             "neighbour_list_builds": int(self.state.grid_builds[None]),
             "elements_asleep": int(md.n_elements - self.state.elem_awake.to_numpy().sum()),
+            "bond_compactions": int(self.state.bond_compactions[None]),
+            "bonds_in_loop": int(self.state.n_active_bonds[None]),
             "seed": self.scene.sim.seed,
         }

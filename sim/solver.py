@@ -1,4 +1,4 @@
-"""The EDEM stepping kernel: one Taichi kernel launch per time step.
+"""The EDEM stepping kernels: one launch per time step (parallel loop) or per frame (serial loop).
 
 Per step (velocity Verlet, kick-drift-kick; or symplectic Euler):
   half kick with last step's forces -> drift positions and orientations -> launch due balls ->
@@ -7,6 +7,8 @@ Per step (velocity Verlet, kick-drift-kick; or symplectic Euler):
 Every loop writes only its own element's / bond's / ball's outputs (forces are *gathered*, never
 scattered with atomics), which keeps results bit-for-bit deterministic on a given arch and makes
 the loops cheap; each top-level loop of the kernel runs in parallel, one after another.
+Broken bonds leave the bond loop: it runs over a list of bond indices that `_compact_bonds`
+compacts, in order, once sim.bond_compaction of it are broken.
 Material constants are compile-time constants of the kernel; values users change while running
 (gravity, bond strengths) live in fields.
 """
@@ -71,6 +73,7 @@ class Solver:
         self.sleep_speed = scene.sim.sleep_speed_m_s
         self.sleep_steps = max(1, round(scene.sim.sleep_after_s / self.dt))
         self.wake_load = scene.sim.sleep_wake_load
+        self.compact_fraction = scene.sim.bond_compaction
         self.forces_valid = False
         self.serial = uses_serial_loop(scene, state.n_elements)
 
@@ -217,8 +220,34 @@ class Solver:
     def _forces(self, feed: ti.template()):
         self._build_grid()
         self._bond_forces()
+        if ti.static(self.compact_fraction > 0.0):
+            self._compact_bonds()
         self._element_forces(feed)
         self._ball_forces()
+
+    @ti.func
+    def _compact_bonds(self):
+        """Drop the broken bonds from the bond loop's list once they are compact_fraction of it.
+
+        Serial and in order, so the loop visits the intact bonds in the same order as before and
+        the results do not change; it runs rarely (a few times per break-up), so its cost is a
+        flag test per step. The loop's length is 0 unless a compaction is due: Taichi runs every
+        top-level loop, and an empty one costs nothing."""
+        s = self.state
+        due = 0
+        if s.bonds_broken_pending[None] > self.compact_fraction * s.n_active_bonds[None]:
+            due = s.n_active_bonds[None]
+        s.bond_kept[None] = 0
+        ti.loop_config(serialize=True)
+        for k in range(due):
+            m = s.bond_active[k]
+            if s.bond_intact[m]:
+                s.bond_active[s.bond_kept[None]] = m
+                s.bond_kept[None] += 1
+        if due > 0:
+            s.n_active_bonds[None] = s.bond_kept[None]
+            s.bonds_broken_pending[None] = 0
+            s.bond_compactions[None] += 1
 
     @ti.func
     def _build_grid(self):
@@ -292,7 +321,8 @@ class Solver:
     @ti.func
     def _bond_forces(self):
         s = self.state
-        for m in range(self.m):
+        for k in range(s.n_active_bonds[None]):
+            m = s.bond_active[k]
             a, b = s.bond_pairs[m][0], s.bond_pairs[m][1]
             if s.bond_intact[m] and (self._is_awake(a) or self._is_awake(b)):  # two sleepers hold still
                 strain, dir_a, dir_b, twist, ra, rb, gap, gap_vel = bond_state(
@@ -313,6 +343,7 @@ class Solver:
                     self._wake(a)
                     self._wake(b)
                     s.bond_intact[m] = 0
+                    ti.atomic_add(s.bonds_broken_pending[None], 1)
                     s.bond_broken_by[m] = code
                     s.bond_broken_time[m] = s.time[None]
                     # what the spring held is released into its two elements (fine debris feed on it)

@@ -56,6 +56,13 @@ class State:
         self.bond_force_a = ti.Vector.field(3, float, mb)    # force on the first end; the second gets minus it
         self.bond_torque_a = ti.Vector.field(3, float, mb)
         self.bond_torque_b = ti.Vector.field(3, float, mb)
+        # the bond loop runs over bond_active[:n_active_bonds], the intact bonds in index order
+        # (plus those broken since the last compaction, which sim.bond_compaction bounds)
+        self.bond_active = ti.field(ti.i32, mb)
+        self.n_active_bonds = ti.field(ti.i32, ())
+        self.bonds_broken_pending = ti.field(ti.i32, ())  # broken since the last compaction
+        self.bond_compactions = ti.field(ti.i32, ())      # compactions so far (benchmarks and tests)
+        self.bond_kept = ti.field(ti.i32, ())             # the compaction's write cursor
         # anchors: 1 while an element is tied to its initial point (the wall's foundation)
         self.elem_anchored = ti.field(ti.i32, n)
         self.elem_anchor_point = ti.Vector.field(3, float, n)
@@ -146,6 +153,10 @@ class State:
         self.elem_anchor_point.from_numpy(md.elem_pos0.astype(self._np_float))
         self.elem_anchor_ref.from_numpy(md.elem_pos0.astype(self._np_float))
         self.bond_intact.fill(1)
+        self.bond_active.from_numpy(np.arange(max(self.n_bonds, 1), dtype=np.int32))
+        self.n_active_bonds[None] = self.n_bonds
+        self.bonds_broken_pending[None] = 0
+        self.bond_compactions[None] = 0
         self.bond_broken_by.fill(0)
         self.bond_broken_time.fill(np.inf)
         self.bond_break_energy.fill(0.0)

@@ -115,3 +115,22 @@ def test_a_loaded_bond_wakes_its_sleeping_end():
         assert awake - partners <= {0}
         woken[load] = awake & partners
     assert len(woken[0.25]) >= 1 and len(woken[1.0]) == 0
+
+
+def test_compaction_drops_broken_bonds_and_changes_nothing():
+    # the tiny wall breaks under its ball: compacting the bond list must leave the same result
+    # (the same intact bonds, visited in the same order), with the broken bonds out of the loop
+    breaking = ["sim.precision=\"f64\"", "sim.sleep=false"]
+    on = run(breaking + ["sim.bond_compaction=0.05"], frames=6)
+    off = run(breaking + ["sim.bond_compaction=0"], frames=6)
+    intact = on.state.bond_intact.to_numpy()[:on.model.n_bonds].astype(bool)
+    assert (~intact).sum() > 0.1 * len(intact)  # a real break-up
+    assert on.state.bond_compactions[None] >= 2 and off.state.bond_compactions[None] == 0
+    loop = on.state.bond_active.to_numpy()[:on.state.n_active_bonds[None]]
+    assert np.all(np.diff(loop) > 0)  # in index order
+    assert set(np.flatnonzero(intact)) <= set(loop)  # every intact bond is still visited
+    assert len(loop) - intact.sum() <= 0.05 * len(loop) + 1  # and at most the threshold of broken ones
+    assert off.state.n_active_bonds[None] == off.model.n_bonds
+    assert np.array_equal(intact, off.state.bond_intact.to_numpy()[:off.model.n_bonds].astype(bool))
+    r = on.model.elem_radius
+    assert np.abs(on.state.elem_pos.to_numpy() - off.state.elem_pos.to_numpy()).max() < 1e-9 * r
