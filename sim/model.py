@@ -13,7 +13,7 @@ from typing import Optional
 import numpy as np
 
 from .bonds import bond_adjacency, delaunay_bonds
-from .packing import PackingResult, min_centre_distance, pack_box
+from .packing import PackingResult, min_centre_distance, pack_box, spatial_order
 from .scene import Scene
 
 
@@ -82,6 +82,8 @@ def _wall_elements(scene: Scene):
     centre_lo = box_lo + np.array([0.0, r, 0.0])
     packing = pack_box(w.elements, r, centre_lo, box_hi, seed=scene.sim.seed, max_iterations=w.packing_iterations)
     pos = packing.positions
+    if w.spatial_order:
+        pos = pos[spatial_order(pos, 2.0 * r)]
     n = len(pos)
     mass = np.full(n, scene.material.density_kg_m3 * float(np.prod(size)) / n)
     return pos, np.zeros_like(pos), np.zeros_like(pos), r, mass, box_lo, box_hi, packing

@@ -79,3 +79,21 @@ def min_centre_distance(pos: np.ndarray) -> float:
         return float("inf")
     d, _ = cKDTree(pos).query(pos, k=2)
     return float(d[:, 1].min())
+
+
+def spatial_order(positions: np.ndarray, cell_m: float) -> np.ndarray:
+    """The permutation that puts elements in Morton (Z-curve) order of their cells of size cell_m.
+
+    Random packing leaves neighbours anywhere in memory; after this order, elements close in space
+    are close in the arrays, so the bond and contact loops of a big wall read mostly cached data.
+    Ties (elements of one cell) keep their packing order: the permutation is deterministic."""
+    pos = np.asarray(positions, dtype=np.float64)
+    if len(pos) < 2:
+        return np.arange(len(pos))
+    cells = np.floor((pos - pos.min(axis=0)) / cell_m).astype(np.int64)
+    cells = np.minimum(cells, (1 << 21) - 1)  # 21 bits per axis fill a 63-bit code
+    code = np.zeros(len(pos), dtype=np.int64)
+    for bit in range(21):
+        for axis in range(3):
+            code |= ((cells[:, axis] >> bit) & 1) << (3 * bit + axis)
+    return np.argsort(code, kind="stable")

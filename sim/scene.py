@@ -45,6 +45,7 @@ class WallSpec:
     settle_s: float = param(0.05, "s", "before t = 0 the wall is put in its static equilibrium under gravity (a sparse linear solve), settles for this long with breaking off and extra drag, and breaking is then measured from the settled state: a bond only breaks on what a hit adds to the weight it already carries (weak bonds, p_i ~ 0.001, would otherwise snap under the wall's own weight); 0: no settling", lo=0.0)
     settle_drag_per_s: float = param(100.0, "1/s", "velocity drag while settling (removes the settling oscillation)", lo=0.0)
     packing_iterations: int = param(2000, "", "maximum relaxation sweeps that push overlapping elements apart", lo=1)
+    spatial_order: bool = param(True, "", "number the packed elements in Morton (Z-curve) order of their position, so neighbours sit close in memory (faster big walls); false: the packing's random order")
 
 
 @dataclass

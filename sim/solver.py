@@ -218,10 +218,10 @@ class Solver:
     # ------------------------------------------------------------------ forces
     @ti.func
     def _forces(self, feed: ti.template()):
+        if ti.static(self.compact_fraction > 0.0):
+            self._compact_bonds()  # last step's breaks; shares the serial task that opens _build_grid
         self._build_grid()
         self._bond_forces()
-        if ti.static(self.compact_fraction > 0.0):
-            self._compact_bonds()
         self._element_forces(feed)
         self._ball_forces()
 
@@ -229,23 +229,20 @@ class Solver:
     def _compact_bonds(self):
         """Drop the broken bonds from the bond loop's list once they are compact_fraction of it.
 
-        Serial and in order, so the loop visits the intact bonds in the same order as before and
-        the results do not change; it runs rarely (a few times per break-up), so its cost is a
-        flag test per step. The loop's length is 0 unless a compaction is due: Taichi runs every
-        top-level loop, and an empty one costs nothing."""
+        In order, so the loop visits the intact bonds in the same order as before and the results
+        do not change. The loop sits inside an `if`, which makes it part of a serial task (with the
+        grid's staleness test, no launch of its own): it runs a few times per break-up, and a
+        top-level loop with a run-time bound would be launched every step (on Vulkan over a grid
+        sized for the largest possible bound)."""
         s = self.state
-        due = 0
         if s.bonds_broken_pending[None] > self.compact_fraction * s.n_active_bonds[None]:
-            due = s.n_active_bonds[None]
-        s.bond_kept[None] = 0
-        ti.loop_config(serialize=True)
-        for k in range(due):
-            m = s.bond_active[k]
-            if s.bond_intact[m]:
-                s.bond_active[s.bond_kept[None]] = m
-                s.bond_kept[None] += 1
-        if due > 0:
-            s.n_active_bonds[None] = s.bond_kept[None]
+            kept = 0
+            for k in range(s.n_active_bonds[None]):
+                m = s.bond_active[k]
+                if s.bond_intact[m]:
+                    s.bond_active[kept] = m
+                    kept += 1
+            s.n_active_bonds[None] = kept
             s.bonds_broken_pending[None] = 0
             s.bond_compactions[None] += 1
 
@@ -321,40 +318,43 @@ class Solver:
     @ti.func
     def _bond_forces(self):
         s = self.state
-        for k in range(s.n_active_bonds[None]):
-            m = s.bond_active[k]
-            a, b = s.bond_pairs[m][0], s.bond_pairs[m][1]
-            if s.bond_intact[m] and (self._is_awake(a) or self._is_awake(b)):  # two sleepers hold still
-                strain, dir_a, dir_b, twist, ra, rb, gap, gap_vel = bond_state(
-                    self.x[a], self.q[a], self.v[a], self.w[a], s.bond_attach_a[m],
-                    self.x[b], self.q[b], self.v[b], self.w[b], s.bond_attach_b[m], s.bond_rest_length[m])
-                p = s.bond_strength[m]
-                code = 0
-                if s.breaking_enabled[None]:
-                    code = self._break_code(m, strain, dir_a, dir_b, twist, p)
-                    if ti.static(self.sleep_on):
-                        # a sleeper is a fixed end: wake it once the bond carries a good part of
-                        # what would break it, so slow creep cannot snap bonds against it
-                        if code == 0 and not (self._is_awake(a) and self._is_awake(b)):
-                            if self._break_code(m, strain, dir_a, dir_b, twist, p * self.wake_load) != 0:
-                                self._wake(a)
-                                self._wake(b)
-                if code != 0:
-                    self._wake(a)
-                    self._wake(b)
-                    s.bond_intact[m] = 0
-                    ti.atomic_add(s.bonds_broken_pending[None], 1)
-                    s.bond_broken_by[m] = code
-                    s.bond_broken_time[m] = s.time[None]
-                    # what the spring held is released into its two elements (fine debris feed on it)
-                    s.bond_break_energy[m] = 0.5 * self.k_b * gap.dot(gap) + 0.5 * self.k_t * twist * twist
-                else:
-                    fa = self.k_b * gap + self.eta_b * gap_vel
-                    axis = (self.x[b] - self.x[a]).normalized()
-                    t_twist = self.k_t * twist * axis
-                    s.bond_force_a[m] = fa
-                    s.bond_torque_a[m] = ra.cross(fa) + t_twist
-                    s.bond_torque_b[m] = rb.cross(-fa) - t_twist
+        # a compile-time bound and a test, not range(n_active_bonds): Vulkan launches a loop with a
+        # run-time bound over a grid for the largest possible count (60x slower steps on lavapipe)
+        for k in range(self.m):
+            if k < s.n_active_bonds[None]:
+                m = s.bond_active[k]
+                a, b = s.bond_pairs[m][0], s.bond_pairs[m][1]
+                if s.bond_intact[m] and (self._is_awake(a) or self._is_awake(b)):  # two sleepers hold still
+                    strain, dir_a, dir_b, twist, ra, rb, gap, gap_vel = bond_state(
+                        self.x[a], self.q[a], self.v[a], self.w[a], s.bond_attach_a[m],
+                        self.x[b], self.q[b], self.v[b], self.w[b], s.bond_attach_b[m], s.bond_rest_length[m])
+                    p = s.bond_strength[m]
+                    code = 0
+                    if s.breaking_enabled[None]:
+                        code = self._break_code(m, strain, dir_a, dir_b, twist, p)
+                        if ti.static(self.sleep_on):
+                            # a sleeper is a fixed end: wake it once the bond carries a good part of
+                            # what would break it, so slow creep cannot snap bonds against it
+                            if code == 0 and not (self._is_awake(a) and self._is_awake(b)):
+                                if self._break_code(m, strain, dir_a, dir_b, twist, p * self.wake_load) != 0:
+                                    self._wake(a)
+                                    self._wake(b)
+                    if code != 0:
+                        self._wake(a)
+                        self._wake(b)
+                        s.bond_intact[m] = 0
+                        ti.atomic_add(s.bonds_broken_pending[None], 1)
+                        s.bond_broken_by[m] = code
+                        s.bond_broken_time[m] = s.time[None]
+                        # what the spring held is released into its two elements (fine debris feed on it)
+                        s.bond_break_energy[m] = 0.5 * self.k_b * gap.dot(gap) + 0.5 * self.k_t * twist * twist
+                    else:
+                        fa = self.k_b * gap + self.eta_b * gap_vel
+                        axis = (self.x[b] - self.x[a]).normalized()
+                        t_twist = self.k_t * twist * axis
+                        s.bond_force_a[m] = fa
+                        s.bond_torque_a[m] = ra.cross(fa) + t_twist
+                        s.bond_torque_b[m] = rb.cross(-fa) - t_twist
 
     @ti.func
     def _break_code(self, m, strain, dir_a, dir_b, twist, p):

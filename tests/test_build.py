@@ -6,7 +6,7 @@ from scipy.spatial import Delaunay, cKDTree
 from sim import Scene, WallSpec, build_model
 from sim.bonds import bond_adjacency, delaunay_edges
 from sim.fragments import fragment_ids, fragment_table
-from sim.packing import pack_box
+from sim.packing import pack_box, spatial_order
 
 
 @pytest.fixture(scope="module")
@@ -31,6 +31,21 @@ def test_packing_is_deterministic_per_seed():
     c = pack_box(300, 0.02, (0, 0, 0), (0.5, 0.5, 0.1), seed=8)
     np.testing.assert_array_equal(a.positions, b.positions)
     assert np.abs(a.positions - c.positions).max() > 0.01
+
+
+def test_spatial_order_puts_bonded_elements_close_in_memory():
+    scene = Scene(wall=WallSpec(size_m=(1.0, 1.0, 0.08), elements=2048, settle_s=0.0))
+    ordered = build_model(scene, with_cells=False)
+    scene.wall.spatial_order = False
+    packed = build_model(scene, with_cells=False)
+    # the same elements, renumbered: a permutation of the packing
+    perm = spatial_order(packed.elem_pos0, 2.0 * packed.elem_radius)
+    assert sorted(perm) == list(range(packed.n_elements))
+    assert np.array_equal(ordered.elem_pos0, packed.elem_pos0[perm])
+    assert ordered.n_bonds == packed.n_bonds
+    # random packing: a bond's ends are ~N/3 apart in memory; Morton order: a few dozen
+    spread = lambda md: np.median(np.abs(np.diff(md.bond_pairs, axis=1)))  # noqa: E731
+    assert spread(packed) > 400 and spread(ordered) < 100
 
 
 def test_overfull_box_drops_elements_and_reports_it():
