@@ -145,6 +145,7 @@ def draw(box, gui):
         # more stepping per window frame: faster simulation, fewer window frames (software Vulkan
         # spends ~0.15 s drawing the 2048-cell wall at 1280 x 720)
         c.step_budget_s = w.slider_float("stepping s / frame", c.step_budget_s, 0.01, 1.0)
+        c.step_share = w.slider_float("stepping share", c.step_share, 0.0, 0.9)
         on = w.checkbox("gravity (G)", c.gravity_on)
         if on != c.gravity_on:
             set_gravity(box, on)

@@ -62,6 +62,7 @@ class Controls:
     paused: bool = False
     speed: float = 1.0                 # aimed-at simulated seconds per wall-clock second (capped by the CPU)
     step_budget_s: float = 0.06        # wall time spent stepping per window frame (keeps the window responsive)
+    step_share: float = 0.33           # ... or at least this share of the frame, when drawing is slow (software Vulkan)
     mode: str = "fire"                 # fire | paint
     brush_radius: float = 0.06         # fraction of the wall width
     brush_softness: float = 0.5        # 0: hard edge, 1: all falloff
@@ -132,6 +133,8 @@ class Sandbox:
         self.stats = Stats()
         self.steps_in_frame = 0
         self.step_time_s = 1e-3            # running estimate of one step's wall time
+        self.draw_time_s = 0.0             # running estimate of a window frame's wall time besides stepping
+        self._frame_step_s = 0.0           # wall time this window frame spent stepping
         self.regroups = 0
         self.balls_fired = 0
         self.recorder = None
@@ -153,11 +156,20 @@ class Sandbox:
 
     # --- simulation -------------------------------------------------------------------------------
     def advance(self, wall_dt: float):
-        """Step towards the next frame boundary within the wall-time budget and the speed cap."""
-        if self.controls.paused:
+        """Step towards the next frame boundary within the wall-time budget and the speed cap.
+
+        `wall_dt` is the last window frame's wall time. The budget is step_budget_s, or step_share
+        of the frame when drawing takes long: at 1280 x 720 on software Vulkan the wall takes
+        ~0.15-0.25 s to draw, and a fixed 60 ms left the simulation ~20 % of the time."""
+        c = self.controls
+        self.draw_time_s = 0.8 * self.draw_time_s + 0.2 * max(0.0, wall_dt - self._frame_step_s)
+        self._frame_step_s = 0.0
+        if c.paused:
             return
         spf = self.scene.steps_per_frame
-        by_budget = self.controls.step_budget_s / max(self.step_time_s, 1e-7)
+        share = min(max(c.step_share, 0.0), 0.9)
+        budget = max(c.step_budget_s, share / (1.0 - share) * self.draw_time_s)
+        by_budget = budget / max(self.step_time_s, 1e-7)
         by_speed = self.controls.speed * max(wall_dt, 1e-3) / self.sim.dt
         n = int(max(1, min(spf - self.steps_in_frame, by_budget, by_speed)))
         self._step(n)
@@ -168,7 +180,9 @@ class Sandbox:
     def _step(self, n: int):
         t0 = time.perf_counter()
         self.sim.step(n)
-        self.step_time_s = 0.8 * self.step_time_s + 0.2 * (time.perf_counter() - t0) / n
+        spent = time.perf_counter() - t0
+        self.step_time_s = 0.8 * self.step_time_s + 0.2 * spent / n
+        self._frame_step_s += spent
         self.steps_in_frame += n
         if self.steps_in_frame >= self.scene.steps_per_frame:
             self.steps_in_frame = 0

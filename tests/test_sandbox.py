@@ -96,3 +96,20 @@ def test_unwritable_recordings_folder_is_a_message(box, tmp_path):
         assert box.messages[-1].error
     finally:
         box.out_dir = out
+
+
+def test_slow_drawing_gets_the_stepping_its_share(box):
+    c = box.controls
+    c.paused, c.speed = False, 1.0
+    box.step_time_s = 1e-3  # pretend: a step takes 1 ms ...
+    calls = []
+    box._step = lambda n: calls.append(n)
+    for _ in range(40):  # ... and each window frame draws for 0.4 s
+        box.advance(0.4)
+    # 0.4 s of drawing at a third of the frame: 0.2 s of stepping, 200 steps (60 ms alone: 60)
+    assert calls[-1] == pytest.approx(200, rel=0.05)
+    c.step_share = 0.0
+    box.advance(0.4)
+    assert calls[-1] == 60
+    c.step_share, c.paused = 0.33, True
+    del box._step
