@@ -372,6 +372,9 @@ class Sandbox:
             "hard_fraction": float(np.mean(self.canvas.hardness >= 0.5)),
             "positions_sha1": hashlib.sha1(np.ascontiguousarray(pos).tobytes()).hexdigest(),
             "bond_levels_sha1": hashlib.sha1(np.ascontiguousarray(levels).tobytes()).hexdigest(),
+            "wall_box_m": [list(map(float, sim.model.box_lo)), list(map(float, sim.model.box_hi))]
+            if sim.model.box_lo is not None else None,
+            "window_size": list(self.size),
             "camera": {"target": list(map(float, self.orbit.target)), "yaw_deg": self.orbit.yaw_deg,
                        "pitch_deg": self.orbit.pitch_deg, "distance_m": self.orbit.distance_m,
                        "fov_deg": self.orbit.fov_deg},

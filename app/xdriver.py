@@ -89,6 +89,15 @@ class AppDriver:
             time.sleep(0.2)
         raise AssertionError(f"timed out; last status: {self.status() if self.status_path.exists() else None}")
 
+    def wall_pixel(self, u: float, v: float):
+        """Window pixel (x, y from the top) of the point (u, v) in [0, 1]^2 of the wall's front face,
+        seen by the app's camera now (both from its status)."""
+        from .orbit import OrbitCamera
+        s = self.status()
+        lo, hi = s["wall_box_m"]
+        point = [lo[0] + u * (hi[0] - lo[0]), lo[1] + v * (hi[1] - lo[1]), hi[2]]
+        return OrbitCamera(**s["camera"]).camera().project([point], tuple(s["window_size"]))[0]
+
     def move(self, x, y):
         """Move the mouse to window pixel (x, y)."""
         self.xdo("mousemove", str(self.origin[0] + int(x)), str(self.origin[1] + int(y)))

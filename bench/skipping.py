@@ -108,7 +108,7 @@ def big_wall(elements, settle_s):
 
 
 def plot(scenes, path):
-    fig, axes = figure(1, len(scenes), figsize=(5.5 * len(scenes), 3.6), dpi=120, squeeze=False)
+    fig, axes = figure(1, len(scenes), figsize=(5.5 * len(scenes), 3.6), squeeze=False)
     for ax, sc in zip(axes[0], scenes):
         names = [r["variant"] for r in sc["rows"]]
         ax.barh(names, [r["speedup_vs_nothing_skipped"] for r in sc["rows"]], color="#b5533c")

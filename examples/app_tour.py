@@ -24,7 +24,6 @@ from app.xdriver import AppDriver, VirtualDisplay  # noqa: E402
 class Tour(AppDriver):
     def __init__(self, scene: str, size: tuple, work: Path, display):
         super().__init__([scene, "--paused", "--size", f"{size[0]}x{size[1]}"], display, work, startup_timeout=600)
-        self.scene_path, self.size = scene, size
 
     def screenshot(self, path: Path):
         before = self.status()["last_screenshot"]
@@ -33,19 +32,6 @@ class Tour(AppDriver):
         from PIL import Image
         Image.open(shot).convert("RGB").save(path, quality=85)
         print(f"  {path}")
-
-    def wall_pixel(self, u: float, v: float):
-        """Window pixel of the point (u, v) in [0, 1]^2 of the wall's front face."""
-        from app.orbit import OrbitCamera
-        from sim import load_scene
-        from sim.model import build_model
-        if not hasattr(self, "_model"):
-            self._model = build_model(load_scene(self.scene_path), with_cells=False)
-        md = self._model
-        cam = OrbitCamera(**self.status()["camera"]).camera()
-        point = [md.box_lo[0] + u * (md.box_hi[0] - md.box_lo[0]), md.box_lo[1] + v * (md.box_hi[1] - md.box_lo[1]),
-                 md.box_hi[2]]
-        return cam.project([point], self.size)[0]
 
 
 def main(argv=None):
@@ -66,7 +52,7 @@ def main(argv=None):
     try:
         tour.move(size[0] - 20, 20)
         tour.screenshot(out / "app_step_1_start.jpg")
-        # paint an arch that must survive: the lower two thirds of the wall, less a doorway
+        # paint the outline of an arch that must survive: up the left side, across, down the right
         tour.key("p")
         strokes = [[(0.1, v) for v in (0.05, 0.3, 0.55, 0.65)] + [(u, 0.65) for u in (0.3, 0.5, 0.7, 0.9)]
                    + [(0.9, v) for v in (0.55, 0.3, 0.05)]]

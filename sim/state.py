@@ -62,7 +62,6 @@ class State:
         self.n_active_bonds = ti.field(ti.i32, ())
         self.bonds_broken_pending = ti.field(ti.i32, ())  # broken since the last compaction
         self.bond_compactions = ti.field(ti.i32, ())      # compactions so far (benchmarks and tests)
-        self.bond_kept = ti.field(ti.i32, ())             # the compaction's write cursor
         # anchors: 1 while an element is tied to its initial point (the wall's foundation)
         self.elem_anchored = ti.field(ti.i32, n)
         self.elem_anchor_point = ti.Vector.field(3, float, n)

@@ -44,13 +44,7 @@ def app(display, tmp_path_factory):
 
 def wall_centre_pixel(app):
     """The front face's centre in window pixels, seen by the app's camera (from its status)."""
-    from app.orbit import OrbitCamera
-    from sim import load_scene
-    from sim.model import build_model
-    md = build_model(load_scene(SCENES / "app_wall.toml"), with_cells=False)
-    cam = OrbitCamera(**app.status()["camera"]).camera()
-    centre = [0.5 * (md.box_lo[0] + md.box_hi[0]), 0.5 * (md.box_lo[1] + md.box_hi[1]), md.box_hi[2]]
-    x, y = cam.project([centre], (W, H))[0]
+    x, y = app.wall_pixel(0.5, 0.5)
     assert 0.3 * W < x < W and 0 < y < H  # right of the panel
     return x, y
 
