@@ -12,6 +12,10 @@ rests on the floor, so the hard piece is supported.
   star.png                a five-pointed star on a plinth
   ring.png                a thick ring on a pedestal
   letters.png             blocky letters "SB" built from rectangles
+  tree.png                a trunk with thin forked branches (30-40 px, ~2 element diameters)
+  cactus.png              a saguaro: a column with two raised arms
+  arch.png                two pillars under a round arch, an opening below it
+  lettering.png           "HI" in 44 px strokes, the H's bar a thin bridge
 """
 from __future__ import annotations
 
@@ -112,12 +116,60 @@ def letters() -> Image.Image:
     return im
 
 
+def tree() -> Image.Image:
+    im, d = _canvas()
+    _stroke(d, [(256, SIZE + 20), (256, 300)], 64)                              # trunk
+    _stroke(d, [(256, 310), (170, 220), (120, 110)], 40)                        # left bough
+    _stroke(d, [(170, 220), (215, 120)], 32)                                    # its fork
+    _stroke(d, [(256, 300), (350, 210), (400, 100)], 40)                        # right bough
+    _stroke(d, [(350, 210), (300, 110)], 32)                                    # its fork
+    _stroke(d, [(256, 300), (258, 80)], 36)                                     # leader
+    d.rectangle([196, SIZE - 30, 316, SIZE - 1], fill=HARD)                     # root flare
+    return im
+
+
+def cactus() -> Image.Image:
+    im, d = _canvas()
+    d.rounded_rectangle([216, 70, 296, SIZE + 30], radius=40, fill=HARD)        # column
+    _stroke(d, [(236, 330), (130, 330), (130, 170)], 56)                        # left arm, raised
+    _stroke(d, [(276, 270), (380, 270), (380, 130)], 56)                        # right arm, raised
+    d.rectangle([180, SIZE - 36, 332, SIZE - 1], fill=HARD)                     # base
+    return im
+
+
+def arch() -> Image.Image:
+    im, d = _canvas()
+    d.rectangle([96, 230, 176, SIZE - 1], fill=HARD)                            # left pillar
+    d.rectangle([336, 230, 416, SIZE - 1], fill=HARD)                           # right pillar
+    d.pieslice([96, 70, 416, 390], 180, 360, fill=HARD)                         # the arch's crown
+    d.pieslice([176, 150, 336, 310], 180, 360, fill=BRITTLE)                    # its opening
+    d.rectangle([176, 230, 336, SIZE - 1], fill=BRITTLE)                        # the opening below
+    return im
+
+
+def lettering() -> Image.Image:
+    """Blocky "HI", strokes 44 px wide, 380 px tall, standing on the bottom edge."""
+    im, d = _canvas()
+    t, top, bot = 44, 132, SIZE - 1
+    d.rectangle([70, top, 70 + t - 1, bot], fill=HARD)                          # H: left post
+    d.rectangle([250, top, 250 + t - 1, bot], fill=HARD)                        # right post
+    d.rectangle([70, 300, 250 + t - 1, 300 + t - 1], fill=HARD)                 # the bar
+    d.rectangle([380, top, 380 + t - 1, bot], fill=HARD)                        # I: stem
+    d.rectangle([344, top, 460, top + t - 1], fill=HARD)                        # serif on top
+    d.rectangle([344, bot - t + 1, 460, bot], fill=HARD)                        # serif at the foot
+    return im
+
+
 MAPS = {
     "upper_half_brittle.png": upper_half_brittle,
     "silhouette.png": silhouette,
     "star.png": star,
     "ring.png": ring,
     "letters.png": letters,
+    "tree.png": tree,
+    "cactus.png": cactus,
+    "arch.png": arch,
+    "lettering.png": lettering,
 }
 
 

@@ -1,8 +1,11 @@
 """Controlled fracture: from a scene's [fracture] settings (map, strategy, p0/pH/n) to bond strengths.
 
 Strategies (METHOD.md sections 3-5, and the paper's two baselines):
-- `hierarchical`: bonds grouped into levels (sim.grouping, with the map's hard bonds as level 0),
-  p_i = p0 + (pH - p0) (h_i / H)^n (eq. 1);
+- `hierarchical`: bonds grouped into levels, p_i = p0 + (pH - p0) (h_i / H)^n (eq. 1). Under a
+  map, `fracture.grouping` picks the rule: `shape` (sim.grouping.shape_levels: the shape at level
+  0, its outline and the cracks between brittle pieces at the top level; anchors of brittle
+  elements as weak as that top level) or `literal` (sim.grouping.bond_levels with the map's hard
+  bonds as level 0, the paper's text);
 - `uniform`: every bond the same strength (`uniform_strength`; 0 = auto: the mean p_i the
   hierarchical grouping gives, or p0 without a map) — figure 7(b);
 - `binary`: the map without the hierarchy — hard bonds p0, every other bond one weak value
@@ -21,7 +24,7 @@ from typing import Optional
 
 import numpy as np
 
-from .grouping import bond_levels, strength_from_levels
+from .grouping import bond_levels, shape_levels, strength_from_levels
 
 
 @dataclass
@@ -31,6 +34,7 @@ class Grouping:
     strength: np.ndarray          # (M,) p_i
     hard_bonds: Optional[np.ndarray]     # (M,) bool, None without a map
     hard_elements: Optional[np.ndarray]  # (N,) bool: element centre in the hard region, None without a map
+    anchor_strength: Optional[np.ndarray] = None  # (N,) p of each element's anchor (1 where the rule says nothing)
 
     @property
     def top_level(self) -> int:
@@ -48,18 +52,18 @@ class FractureControl:
         self.model = model
         mid = 0.5 * (model.elem_pos0[model.bond_pairs[:, 0]] + model.elem_pos0[model.bond_pairs[:, 1]])
         self._midpoints = mid
-        self._cached = None  # (map, threshold, hard bonds, hard elements, levels) of the last grouping
+        self._cached = None  # (map, threshold, rule, hard bonds, hard elements, levels) of the last grouping
 
     def forget(self):
         """Drop the cached levels (benchmarks time a full regroup with it)."""
         self._cached = None
 
-    def _map_grouping(self, bmap, threshold):
-        """Hard masks and hierarchy levels for a map, recomputed only when the map or threshold
-        changes. The cache holds the map itself and compares identity, so a new map object can never
-        be mistaken for a freed one."""
+    def _map_grouping(self, bmap, threshold, rule=("literal", 0, 0)):
+        """Hard masks and hierarchy levels for a map, recomputed only when the map, threshold or rule
+        (grouping, piece_level) changes. The cache holds the map itself and compares identity, so a
+        new map object can never be mistaken for a freed one."""
         c = self._cached
-        if c is None or c[0] is not bmap or c[1] != threshold:
+        if c is None or c[0] is not bmap or c[1] != threshold or c[2] != rule:
             from .brittleness import hard_bonds, wall_face_uv
             md = self.model
             hard = hard_elements = None
@@ -67,9 +71,16 @@ class FractureControl:
                 u, v = wall_face_uv(md.elem_pos0, md.box_lo, md.box_hi)
                 hard = hard_bonds(self._midpoints, md.box_lo, md.box_hi, bmap, threshold)
                 hard_elements = bmap.is_hard(u, v, threshold)
-            levels = bond_levels(md.bond_pairs, md.bond_rest_length, md.n_elements, hard) if md.n_bonds else None
-            self._cached = c = (bmap, threshold, hard, hard_elements, levels)
-        return c[2], c[3], c[4]
+            if not md.n_bonds:
+                levels = None
+            elif rule[0] == "shape" and hard_elements is not None:
+                levels = shape_levels(md.bond_pairs, md.bond_rest_length, md.n_elements, hard_elements, rule[1], rule[2])
+                pairs = md.bond_pairs
+                hard = hard_elements[pairs[:, 0]] & hard_elements[pairs[:, 1]]  # the shape's own bonds
+            else:
+                levels = bond_levels(md.bond_pairs, md.bond_rest_length, md.n_elements, hard)
+            self._cached = c = (bmap, threshold, rule, hard, hard_elements, levels)
+        return c[3], c[4], c[5]
 
     def group(self, spec, bmap=None) -> Grouping:
         """The grouping for these settings; p_i is also scaled by the model's per-bond strengths
@@ -79,20 +90,26 @@ class FractureControl:
         return g
 
     def _group(self, spec, bmap) -> Grouping:
-        hard, hard_elements, hier_levels = self._map_grouping(bmap, spec.map_threshold)
+        hard, hard_elements, hier_levels = self._map_grouping(bmap, spec.map_threshold, (spec.grouping, spec.piece_level, spec.ring_level))
         m = self.model.n_bonds
+        anchors = np.ones(self.model.n_elements)
         if m == 0:
-            return Grouping(spec.strategy, np.zeros(0, np.int32), np.ones(0), hard, hard_elements)
+            return Grouping(spec.strategy, np.zeros(0, np.int32), np.ones(0), hard, hard_elements, anchors)
         hier_strength = strength_from_levels(hier_levels, spec.p0, spec.pH, spec.n)
         if spec.strategy == "hierarchical":
-            return Grouping("hierarchical", hier_levels.astype(np.int32), hier_strength, hard, hard_elements)
+            if spec.grouping == "shape" and hard_elements is not None and hard_elements.any():
+                # the foundation follows the map: the shape stands on anchors of level 0, the
+                # brittle region on anchors of the top level, so its pieces fall away freely
+                top = strength_from_levels(np.array([0, hier_levels.max()]), spec.p0, spec.pH, spec.n)
+                anchors = np.where(hard_elements, top[0], top[1])
+            return Grouping("hierarchical", hier_levels.astype(np.int32), hier_strength, hard, hard_elements, anchors)
         if spec.strategy == "uniform":
             p = spec.uniform_strength or (float(hier_strength.mean()) if hard is not None else spec.p0)
-            return Grouping("uniform", np.zeros(m, np.int32), np.full(m, p), hard, hard_elements)
+            return Grouping("uniform", np.zeros(m, np.int32), np.full(m, p), hard, hard_elements, anchors)
         if hard is None:
             raise ValueError("the binary strategy needs a brittleness map (fracture.map)")
         weak = spec.binary_brittle_strength or (float(hier_strength[~hard].mean()) if (~hard).any() else spec.pH)
-        return Grouping("binary", (~hard).astype(np.int32), np.where(hard, spec.p0, weak), hard, hard_elements)
+        return Grouping("binary", (~hard).astype(np.int32), np.where(hard, spec.p0, weak), hard, hard_elements, anchors)
 
 
 def load_scene_map(spec, scene_dir: Optional[Path] = None):

@@ -48,7 +48,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-__all__ = ["bond_levels", "strength_from_levels"]
+__all__ = ["bond_levels", "hops_from", "shape_levels", "strength_from_levels"]
 
 # The greedy pass of one level finishes in a Python loop once this few bonds are alive, or once a
 # vectorised round removed less than _MIN_PROGRESS of the alive bonds.
@@ -258,3 +258,67 @@ def strength_from_levels(levels, p0: float = 1.0, pH: float = 0.001, n: float = 
     if top == 0:
         return np.full(lv.shape, float(p0))
     return p0 + (pH - p0) * (lv / top) ** n
+
+
+def hops_from(seeds, bond_pairs, n_elements, limit: int) -> np.ndarray:
+    """Fewest bonds from each element to a seed element (0 on the seeds), capped at `limit`."""
+    pairs = np.asarray(bond_pairs, dtype=np.intp).reshape(-1, 2)
+    hops = np.full(n_elements, limit, dtype=np.int64)
+    reached = np.asarray(seeds, dtype=bool).copy()
+    hops[reached] = 0
+    for k in range(1, limit):
+        a, b = reached[pairs[:, 0]], reached[pairs[:, 1]]
+        front = np.zeros(n_elements, dtype=bool)
+        front[pairs[a & ~b, 1]] = True
+        front[pairs[b & ~a, 0]] = True
+        if not front.any():
+            break
+        hops[front] = k
+        reached |= front
+    return hops
+
+
+def shape_levels(bond_pairs, bond_lengths, n_elements, hard_elements, piece_level: int = 5,
+                 ring_level: int = 2) -> np.ndarray:
+    """Levels of the "shape" grouping (`fracture.grouping = "shape"`; docs/fracture.md has a worked example).
+
+    The paper's map rule (`bond_levels` with the hard bonds at level 0) puts the hard shape's
+    outline at middle levels, which eq. 1 with n = 30 leaves nearly as strong as the shape itself:
+    the shape is not cut out. This rule keeps the paper's hierarchy but decides which bonds reach
+    the top level H = L + 1 (L = piece_level), the only level eq. 1 with a large n makes weak:
+
+    * level 0: bonds whose two elements are both hard (centre on a hard pixel): the shape;
+    * levels 1..L: the paper's hierarchy (`bond_levels`, no map) of the bonds between two brittle
+      elements, stopped at level L: its clusters are the brittle region's pieces, of the many
+      sizes the greedy matching leaves (up to about 2^L elements);
+    * the ring: a brittle bond with an end bonded to the shape keeps its level only up to
+      R = ring_level (R < L), so the ring of elements around the shape breaks into small bits
+      (up to about 2^R elements) and no large piece wedges in the shape's pockets or leans on it;
+    * level H: the outline (hard to brittle bonds) and every brittle bond above its limit (the
+      cracks between pieces).
+
+    So the outline and the cracks break first, the pieces fall as pieces and the shape stands.
+    hard_elements: (N,) bool. Without any hard element (or without any brittle one) this is the
+    paper's hierarchy `bond_levels` itself. Returns an int64 array (M,).
+    """
+    pairs, lengths, n, _ = _check_inputs(bond_pairs, bond_lengths, n_elements, None)
+    hard = np.asarray(hard_elements, dtype=bool)
+    if hard.shape != (n,):
+        raise ValueError(f"hard_elements must have shape ({n},), got {hard.shape}")
+    for name, val in (("piece_level", piece_level), ("ring_level", ring_level)):
+        if isinstance(val, bool) or operator.index(val) < 0:
+            raise ValueError(f"{name} must be a whole number >= 0, got {val!r}")
+    if not hard.any() or hard.all():
+        return bond_levels(pairs, lengths, n)
+    ha, hb = hard[pairs[:, 0]], hard[pairs[:, 1]]
+    top = int(piece_level) + 1
+    levels = np.full(len(pairs), top, dtype=np.int64)   # the outline, and cracks
+    levels[ha & hb] = 0
+    brittle = ~ha & ~hb
+    if brittle.any():
+        sub = bond_levels(pairs[brittle], lengths[brittle], n) + 1
+        hops = hops_from(hard, pairs, n, 2)
+        near = np.minimum(hops[pairs[brittle, 0]], hops[pairs[brittle, 1]]) < 2
+        limit = np.where(near, min(int(ring_level), top - 1), top - 1)
+        levels[brittle] = np.where(sub <= limit, sub, top)
+    return levels

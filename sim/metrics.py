@@ -1,11 +1,13 @@
 """Measures of a fracture result: shape fidelity, fragment size statistics, Rosin-Rammler fit.
 
 Definitions (also in docs/fracture.md):
+- An element is *kept* when it is within `standing_tolerance_m` (default: one element diameter,
+  2r) of its position at t = 0; H are the elements whose centre lies on a hard pixel of the map.
+- `shape_iou` = |H ∩ K| / |H ∪ K| over element sets, K the kept elements: 1 when exactly the
+  painted shape is left where it stood and everything else has fallen or flown away.
 - A fragment is *standing* when the median displacement of its elements from their initial
-  positions is below `standing_tolerance_m` (default: one element diameter): it is still where it
-  started, not fallen, flying or lying on the floor.
-- `shape_iou` = |H ∩ F| / |H ∪ F| over element sets, where H are the elements whose centre lies in
-  the hard region of the map and F the elements of the largest standing fragment.
+  positions is below the same tolerance; `standing_fragment_iou` = |H ∩ F| / |H ∪ F| with F the
+  elements of the largest standing fragment (the measure `shape_iou` was before).
 - Fragment size: the equivalent-sphere diameter d = (6 V / pi)^(1/3) of the fragment's volume
   V = mass / density.
 - Rosin-Rammler: the mass fraction in fragments smaller than d is R(d) = 1 - exp(-(d / d63)^k);
@@ -27,7 +29,17 @@ def standing_fragments(fragment_id, elem_pos, elem_pos0, tolerance_m: float) -> 
     return np.array([f for f in ids if np.median(disp[fragment_id == f]) < tolerance_m], dtype=int)
 
 
-def shape_iou(hard_elements, fragment_id, elem_pos, elem_pos0, tolerance_m: float) -> float:
+def shape_iou(hard_elements, elem_pos, elem_pos0, tolerance_m: float) -> float:
+    """IoU between the hard region's elements and the kept elements (within tolerance_m of their
+    start); nan without any hard element."""
+    hard = np.asarray(hard_elements, dtype=bool)
+    if not hard.any():
+        return float("nan")
+    kept = np.linalg.norm(np.asarray(elem_pos) - np.asarray(elem_pos0), axis=1) < tolerance_m
+    return float((hard & kept).sum() / (hard | kept).sum())
+
+
+def standing_fragment_iou(hard_elements, fragment_id, elem_pos, elem_pos0, tolerance_m: float) -> float:
     """IoU between the hard region's elements and the largest standing fragment's elements."""
     hard = np.asarray(hard_elements, dtype=bool)
     standing = standing_fragments(fragment_id, elem_pos, elem_pos0, tolerance_m)
@@ -75,3 +87,17 @@ def fragment_statistics(counts, masses, density_kg_m3: float) -> dict:
         "rosin_rammler_d63_m": d63,
         "rosin_rammler_k": k,
     }
+
+
+def shape_statistics(hard_elements, fragment_id) -> dict:
+    """How the brittle region and the shape broke: the fraction of the brittle elements left as
+    single elements, and the fraction of the hard elements in their largest fragment."""
+    hard = np.asarray(hard_elements, dtype=bool)
+    frag = np.asarray(fragment_id)
+    counts = np.bincount(frag)
+    single = counts[frag] == 1
+    out = {"brittle_single_fraction": float(single[~hard].mean()) if (~hard).any() else None,
+           "hard_largest_piece_fraction": None}
+    if hard.any():
+        out["hard_largest_piece_fraction"] = float(np.bincount(frag[hard]).max() / hard.sum())
+    return out

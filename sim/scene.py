@@ -79,6 +79,7 @@ class MaterialSpec:
     bond_damping_n_s_m: float = param(10.0, "N s/m", "dashpot on the relative velocity of the attachment points (internal friction of the mortar)", lo=0.0)
     bond_break_strain: float = param(0.01, "", "a bond breaks when |length - rest length| / rest length exceeds this x p_i", lo=0.0, lo_open=True)
     bond_break_bend_rad: float = param(0.06, "rad", "a bond breaks when its bend angle (initial vs current bond direction in either element's body frame) exceeds this x p_i", lo=0.0, lo_open=True)
+    local_damping: float = param(0.0, "", "Cundall's non-viscous local damping (as YADE's NewtonIntegrator damping): each force component on an element is reduced by this x its magnitude against the element's motion, so every mode, down to a slow sway of a thin standing shape, loses the same fraction of its energy per cycle (bond dashpots barely touch modes far below a bond's own frequency); 0: none, energy is conserved", lo=0.0, hi=0.9)
     bond_break_twist_rad: float = param(0.08, "rad", "a bond breaks when its twist angle about the bond axis exceeds this x p_i", lo=0.0, lo_open=True)
 
 
@@ -108,6 +109,9 @@ class FractureSpec:
     """Bond strengths: hierarchical grouping with a brittleness map (paper sections 3-5) or a baseline."""
     strategy: str = param("uniform", "", "hierarchical: the paper's grouping and eq. 1; uniform: every bond one strength (fig. 7b); binary: the map without hierarchy, hard p0 and brittle one weak value (fig. 8)", choices=("hierarchical", "uniform", "binary"))
     map: str = param("", "", "brittleness image (black = hard, white = brittle) on the wall's front face, its top at the wall's top; a relative path is taken from the scene file's folder; empty: no map")
+    grouping: str = param("shape", "", "how the hierarchical strategy groups the bonds under a map: shape: the hard shape's bonds at level 0, the brittle region's hierarchy up to piece_level, its outline and the cracks between the pieces at the top level (docs/fracture.md); literal: the paper's rule as written (the map's hard bonds at level 0, every other bond in one hierarchy). Without a map both are the paper's hierarchy", choices=("shape", "literal"))
+    piece_level: int = param(5, "", "shape grouping: the brittle region's hierarchy stops at this level L, so its pieces hold up to about 2^L elements; every bond above it is a crack at the top level H = L + 1", lo=0, hi=64)
+    ring_level: int = param(2, "", "shape grouping: brittle bonds of the elements bonded to the shape keep their hierarchy level only up to this one (pieces of up to about 2^ring_level elements around the shape, so no large piece wedges in its pockets); at least piece_level: no ring", lo=0, hi=64)
     map_threshold: float = param(0.5, "", "a pixel is hard when its darkness (1 - luminance, 0..1) is at least this", lo=0.0, hi=1.0)
     p0: float = param(1.0, "", "strength coefficient of level 0, the strongest (eq. 1); paper: 1.0", lo=0.0, lo_open=True)
     pH: float = param(0.001, "", "strength coefficient of the top level H, the weakest (eq. 1); paper: 0.001", lo=0.0, lo_open=True)

@@ -21,7 +21,7 @@ from .fragments import fragment_ids, fragment_table
 from .model import Model, build_model
 
 from .fracture import FractureControl, Grouping, load_scene_map
-from .metrics import fragment_statistics, shape_iou
+from .metrics import fragment_statistics, shape_iou, shape_statistics, standing_fragment_iou
 from .scene import FractureSpec, Scene, SceneError, check_value
 
 KEEP = object()  # regroup(): keep the current map
@@ -220,9 +220,9 @@ class Simulation:
         """Back to the initial (settled) wall, no re-packing; the current bond strengths and levels
         are kept."""
         strength, level = self.state.bond_strength.to_numpy(), self.state.bond_level.to_numpy()
+        anchor = self.state.elem_anchor_strength.to_numpy()
         self.state.reset()
-        if self.model.n_bonds:
-            self.state.set_strengths(strength[: self.model.n_bonds], level[: self.model.n_bonds])
+        self.state.set_strengths(strength[: self.model.n_bonds], level[: self.model.n_bonds], anchor)
         self.solver.invalidate()
         if self._settled_pose is not None:
             self.state.load_pose(self._settled_pose)
@@ -247,7 +247,7 @@ class Simulation:
         if spec.strategy == "binary" and self.map is None:
             raise SceneError("the binary strategy needs a brittleness map", "regroup", "fracture.strategy")
         self.grouping = self.fracture.group(spec, self.map)
-        self.state.set_strengths(self.grouping.strength, self.grouping.levels)
+        self.state.set_strengths(self.grouping.strength, self.grouping.levels, self.grouping.anchor_strength)
         self.last_regroup_s = time.perf_counter() - t0
         return self.grouping
 
@@ -320,13 +320,21 @@ class Simulation:
         return energies(self.model, snap or self.state.to_numpy())
 
     def shape_iou(self, snap: dict | None = None):
-        """IoU of the hard region's elements with the largest standing fragment (None without a map)."""
+        """IoU of the hard region's elements with the elements still within 2r of where they were
+        at t = 0 (None without a map)."""
         g = self.grouping
         if g is None or g.hard_elements is None:
             return None
-        snap = snap or self.snapshot()
-        return shape_iou(g.hard_elements, snap["fragment_id"], snap["elem_pos"], self.initial_pos,
-                         2.0 * self.model.elem_radius)
+        snap = snap or self.state.to_numpy()
+        return shape_iou(g.hard_elements, snap["elem_pos"], self.initial_pos, 2.0 * self.model.elem_radius)
+
+    def _shape_measures(self, snap: dict) -> dict:
+        g = self.grouping
+        if g is None or g.hard_elements is None:
+            return {"standing_fragment_iou": None, "brittle_single_fraction": None, "hard_largest_piece_fraction": None}
+        return {"standing_fragment_iou": standing_fragment_iou(g.hard_elements, snap["fragment_id"], snap["elem_pos"],
+                                                               self.initial_pos, 2.0 * self.model.elem_radius),
+                **shape_statistics(g.hard_elements, snap["fragment_id"])}
 
     def summary(self, snap: dict | None = None) -> dict:
         md, snap = self.model, snap or self.snapshot()
@@ -373,7 +381,9 @@ class Simulation:
             "levels": self.grouping.top_level,
             "bonds_per_level": self.grouping.bonds_per_level(),
             "hard_elements": None if self.grouping.hard_elements is None else int(self.grouping.hard_elements.sum()),
+            "grouping": self.scene.fracture.grouping,
             "shape_iou": self.shape_iou(snap),
+            **self._shape_measures(snap),
             "standing_tolerance_m": 2.0 * md.elem_radius,
             **fragment_statistics(counts, masses, self.scene.material.density_kg_m3),
             "arch": self.arch,

@@ -51,6 +51,7 @@ class Solver:
         self.k_b, self.k_t, self.eta_b = mat.bond_stiffness_n_m, mat.bond_twist_stiffness_n_m_rad, mat.bond_damping_n_s_m
         self.eps_break, self.bend_break, self.twist_break = (mat.bond_break_strain, mat.bond_break_bend_rad,
                                                              mat.bond_break_twist_rad)
+        self.local_damping = mat.local_damping  # compiled out at 0
         wall = scene.wall
         self.anchor_break = mat.bond_break_strain * self.cell_size * (wall.anchor_strength if wall else 1.0)
         self.floor_on = floor.enabled
@@ -158,8 +159,15 @@ class Solver:
         drag = ti.exp(-s.drag_per_s[None] * h_kick)  # only while settling; 1 otherwise
         for i in range(self.n):
             if self._is_awake(i):
-                self.v[i] = drag * (self.v[i] + h_kick * self.f[i] * self.inv_m[i])
-                self.w[i] = drag * (self.w[i] + h_kick * self.tq[i] * self.inv_i[i])  # isotropic inertia: no gyroscopic term
+                f, tq = self.f[i], self.tq[i]
+                if ti.static(self.local_damping > 0.0):
+                    # Cundall's non-viscous local damping: each component of the force loses
+                    # alpha |F| against the motion, the same fraction of energy per cycle for a
+                    # slow sway of the whole wall as for a bond's vibration
+                    f -= self.local_damping * ti.abs(f) * ti.math.sign(self.v[i])
+                    tq -= self.local_damping * ti.abs(tq) * ti.math.sign(self.w[i])
+                self.v[i] = drag * (self.v[i] + h_kick * f * self.inv_m[i])
+                self.w[i] = drag * (self.w[i] + h_kick * tq * self.inv_i[i])  # isotropic inertia: no gyroscopic term
                 if h_drift != 0.0:
                     self.x[i] += h_drift * self.v[i]
                     self.q[i] = quat_mul(quat_from_rotvec(h_drift * self.w[i]), self.q[i]).normalized()
@@ -401,7 +409,7 @@ class Solver:
                         self._wake(s.bond_pairs[m][1 - s.adj_side[e]])
         if s.elem_anchored[i]:  # a breakable zero-length gap spring to the element's initial point
             offset = xi - s.elem_anchor_point[i]
-            if s.breaking_enabled[None] and (xi - s.elem_anchor_ref[i]).norm() > self.anchor_break:
+            if s.breaking_enabled[None] and (xi - s.elem_anchor_ref[i]).norm() > self.anchor_break * s.elem_anchor_strength[i]:
                 s.elem_anchored[i] = 0
             else:
                 force += -self.k_b * offset - self.eta_b * vi

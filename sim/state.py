@@ -66,6 +66,7 @@ class State:
         self.elem_anchored = ti.field(ti.i32, n)
         self.elem_anchor_point = ti.Vector.field(3, float, n)
         self.elem_anchor_ref = ti.Vector.field(3, float, n)     # breaking reference of the anchors
+        self.elem_anchor_strength = ti.field(float, n)          # p of each anchor (the grouping sets it)
         # breaking reference of each bond (see Simulation.settle): strain, body-frame directions, twist
         self.bond_ref_strain = ti.field(float, mb)
         self.bond_ref_dir_a = ti.Vector.field(3, float, mb)
@@ -151,6 +152,7 @@ class State:
         self.elem_anchored.from_numpy(anchored)
         self.elem_anchor_point.from_numpy(md.elem_pos0.astype(self._np_float))
         self.elem_anchor_ref.from_numpy(md.elem_pos0.astype(self._np_float))
+        self.elem_anchor_strength.fill(1.0)
         self.bond_intact.fill(1)
         self.bond_active.from_numpy(np.arange(max(self.n_bonds, 1), dtype=np.int32))
         self.n_active_bonds[None] = self.n_bonds
@@ -202,8 +204,12 @@ class State:
     def _np_float(self):
         return np.float64 if ti.lang.impl.get_runtime().default_fp == ti.f64 else np.float32
 
-    def set_strengths(self, strength: np.ndarray, level: np.ndarray | None = None):
-        """Write new p_i (and levels) into the running simulation; nothing moves or is reallocated."""
+    def set_strengths(self, strength: np.ndarray, level: np.ndarray | None = None,
+                      anchor_strength: np.ndarray | None = None):
+        """Write new p_i (and levels, and the anchors' strengths) into the running simulation;
+        nothing moves or is reallocated."""
+        if anchor_strength is not None:
+            self.elem_anchor_strength.from_numpy(np.asarray(anchor_strength, dtype=self._np_float))
         if self.n_bonds:
             self.bond_strength.from_numpy(np.asarray(strength, dtype=self._np_float))
             if level is not None:
