@@ -29,16 +29,20 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 SCENE = ROOT / "scenes" / "silhouette.toml"
 IMG = ROOT / "docs" / "img"
+NEW_MAPS = ("tree", "cactus", "arch", "lettering")   # scenes/<name>.toml, shots at brittle pixels
 
+SHAPE, LITERAL, UNIFORM, BINARY, SHAPE_N0 = ("shape grouping n=30", "literal grouping n=30", "uniform", "binary",
+                                            "shape grouping n=0.001")
 CONFIGS = {
-    "hierarchical n=30": ["fracture.n=30.0"],
-    "hierarchical n=0.001": ["fracture.n=0.001"],
-    "uniform": ["fracture.strategy=uniform", "fracture.n=30.0", "fracture.uniform_strength=0.0"],
-    "binary": ["fracture.strategy=binary", "fracture.binary_brittle_strength=0.001"],
+    SHAPE: [],                                                   # the scene's defaults
+    LITERAL: ["fracture.grouping=literal"],
+    UNIFORM: ["fracture.strategy=uniform", "fracture.uniform_strength=0.0"],   # the shape grouping's mean p
+    BINARY: ["fracture.strategy=binary", "fracture.binary_brittle_strength=0.001"],
+    SHAPE_N0: ["fracture.n=0.001"],
 }
-CENTRE_CONFIGS = {"centre shot, hierarchical n=30": ["fracture.n=30.0"],
-                  "centre shot, hierarchical n=0.001": ["fracture.n=0.001"],
-                  "centre shot, binary": ["fracture.strategy=binary", "fracture.binary_brittle_strength=0.001"]}
+CENTRE_CONFIGS = {"centre shot, " + SHAPE: [], "centre shot, " + LITERAL: ["fracture.grouping=literal"],
+                  "centre shot, " + BINARY: ["fracture.strategy=binary", "fracture.binary_brittle_strength=0.001"]}
+ARM_KEPT = 0.9   # the arms survive in a run when this fraction of their elements is kept
 
 
 def arm_elements(model, hard_elements):
@@ -48,10 +52,10 @@ def arm_elements(model, hard_elements):
 
 
 def run_one(job):
-    label, overrides, seed, frames, centre = job
+    label, scene_path, overrides, seed, frames, centre = job
     from app.pictures import state_picture
     from sim import Shot, Simulation, load_scene
-    scene = load_scene(SCENE, overrides + [f"sim.seed={seed}"])
+    scene = load_scene(scene_path, overrides + [f"sim.seed={seed}", "debris.enabled=false"])
     if centre:
         scene.shots = [Shot(time_s=0.05, position_m=(0.0, 0.45, 0.3), velocity_m_s=(0.0, 0.0, -15.0), radius_m=0.08)]
     sim = Simulation.from_scene(scene, arch="cpu")
@@ -59,27 +63,24 @@ def run_one(job):
         sim.step_frame()
     snap = sim.snapshot()
     s = sim.summary(snap)
-    g, md = sim.grouping, sim.model
-    frag = snap["fragment_id"]
-    standing = s["shape_iou"] is not None
-    from sim.metrics import standing_fragments
-    stand_ids = standing_fragments(frag, snap["elem_pos"], sim.initial_pos, 2 * md.elem_radius)
-    largest_standing = stand_ids[np.argmax([(frag == f).sum() for f in stand_ids])] if len(stand_ids) else -1
-    arms = arm_elements(md, g.hard_elements)
-    hard = g.hard_elements
-    hard_ids, hard_counts = np.unique(frag[hard], return_counts=True)
+    md, g = sim.model, sim.grouping
+    kept = np.linalg.norm(snap["elem_pos"] - sim.initial_pos, axis=1) < 2 * md.elem_radius
+    arms = arm_elements(md, g.hard_elements) if Path(scene_path) == SCENE else np.zeros(md.n_elements, bool)
     name = f"repro_{label.replace(' ', '_').replace(',', '').replace('=', '')}_seed{seed}.png"
     IMG.mkdir(parents=True, exist_ok=True)
     state_picture(snap, md.elem_radius, title=f"{label}, seed {seed}, t = {sim.time_s:.2f} s").save(IMG / name)
     return {
         "config": label, "seed": seed, "picture": f"img/{name}",
-        "shape_iou": s["shape_iou"] if standing else None,
-        "arm_survival": float((frag[arms] == largest_standing).mean()) if arms.any() else None,
-        "hard_in_one_piece": float(hard_counts.max() / hard.sum()),
+        "shape_iou": s["shape_iou"], "standing_fragment_iou": s["standing_fragment_iou"],
+        "arm_kept": float(kept[arms].mean()) if arms.any() else None,
+        "arms_survive": bool(kept[arms].mean() >= ARM_KEPT) if arms.any() else None,
+        "hard_in_one_piece": s["hard_largest_piece_fraction"],
+        "brittle_single_fraction": s["brittle_single_fraction"],
         "fragment_count": s["fragment_count"], "largest_fragment_fraction": s["largest_fragment_fraction"],
         "fragment_size_spread": s["fragment_size_spread"], "fragments_of_one_element": s["fragments_of_one_element"],
         "rosin_rammler_k": s["rosin_rammler_k"], "rosin_rammler_d63_m": s["rosin_rammler_d63_m"],
-        "bonds_broken": s["bonds_broken"], "levels": s["levels"], "sim_time_s": s["sim_time_s"],
+        "bonds_broken": s["bonds_broken"], "hard_bonds_broken": int((~snap["bond_intact"] & g.hard_bonds).sum()),
+        "levels": s["levels"], "sim_time_s": s["sim_time_s"],
         "wall_time_s": s["wall_time_s"], "ms_per_step": 1e3 * s["wall_time_s"] / max(s["steps"], 1),
     }
 
@@ -92,8 +93,9 @@ def step_time_and_motion(seed: int, steps: int = 400, rounds: int = 3):
     sim = Simulation.from_scene(scene, arch="cpu")
     sim.step(50)
     out = {}
-    settings = (("hierarchical n=30", dict(strategy="hierarchical", n=30.0)),
-                ("hierarchical n=0.001", dict(strategy="hierarchical", n=0.001)),
+    settings = ((SHAPE, dict(strategy="hierarchical", grouping="shape", n=30.0)),
+                (LITERAL, dict(strategy="hierarchical", grouping="literal", n=30.0)),
+                (SHAPE_N0, dict(strategy="hierarchical", grouping="shape", n=0.001)),
                 ("uniform", dict(strategy="uniform", uniform_strength=1.0)), ("binary", dict(strategy="binary")))
     for _ in range(rounds):
         for label, change in settings:
@@ -122,6 +124,26 @@ def summarise(rows, key):
     return f"{np.mean(vals):.3g} ± {np.std(vals):.2g}" if len(vals) > 1 else f"{vals[0]:.3g}"
 
 
+TARGETS = "shape IoU >= 0.9, arms survive in >= 4 of 5 seeds, size spread >= 0.35, brittle single elements < 0.5"
+
+
+def table(by, configs, arms=True):
+    head = ("| configuration | shape IoU | standing-fragment IoU | arms survive | hard in one piece | fragments | "
+            "brittle single fraction | size spread | Rosin-Rammler d63 (m) | Rosin-Rammler k |")
+    lines = [head, "|---" * 10 + "|"]
+    for cfg in configs:
+        rs = by.get(cfg, [])
+        if not rs:
+            continue
+        surv = [r["arms_survive"] for r in rs if r["arms_survive"] is not None]
+        arm = f"{sum(surv)} of {len(surv)}" if surv else "n/a"
+        lines.append(f"| {cfg} | {summarise(rs, 'shape_iou')} | {summarise(rs, 'standing_fragment_iou')} | {arm} | "
+                     f"{summarise(rs, 'hard_in_one_piece')} | {summarise(rs, 'fragment_count')} | "
+                     f"{summarise(rs, 'brittle_single_fraction')} | {summarise(rs, 'fragment_size_spread')} | "
+                     f"{summarise(rs, 'rosin_rammler_d63_m')} | {summarise(rs, 'rosin_rammler_k')} |")
+    return lines
+
+
 def write_report(result):
     rows = result["runs"]
     by = {}
@@ -130,22 +152,26 @@ def write_report(result):
     lines = ["# Reproducing the paper's claims", "",
              "Generated by `python bench/reproduce.py` (do not edit by hand). Machine: "
              f"{result['machine']}; Taichi arch cpu, f32; seeds {result['seeds']}; scene "
-             "`scenes/silhouette.toml` (2048 elements, the silhouette map of `maps/silhouette.png`, "
-             f"{result.get('shots', 5)} shots in the brittle region, 1.0 s; the centre shot: one ball at the "
-             "torso, 0.6 s). Mean ± standard deviation over seeds.",
-             "", "Definitions: `shape_iou` is the intersection over union of the hard region's elements with the "
-             "largest fragment still standing (median element displacement below one element diameter); "
-             "`arm_survival` the fraction of the arms' elements (hard, |x| > 0.17 m, y > 0.5 m) in that "
-             "fragment; `hard in one piece` the fraction of hard elements in their largest fragment; "
-             "`size spread` the standard deviation of ln(fragment diameter); Rosin-Rammler k the "
-             "uniformity exponent (larger: more uniform sizes).", "",
-             "| configuration | shape IoU | arm survival | hard in one piece | fragments | single elements | "
-             "largest fraction | size spread | Rosin-Rammler k |", "|---|---|---|---|---|---|---|---|---|"]
-    for cfg, rs in by.items():
-        lines.append(f"| {cfg} | {summarise(rs, 'shape_iou')} | {summarise(rs, 'arm_survival')} | "
-                     f"{summarise(rs, 'hard_in_one_piece')} | {summarise(rs, 'fragment_count')} | "
-                     f"{summarise(rs, 'fragments_of_one_element')} | {summarise(rs, 'largest_fragment_fraction')} | "
-                     f"{summarise(rs, 'fragment_size_spread')} | {summarise(rs, 'rosin_rammler_k')} |")
+             "`scenes/silhouette.toml` (2048 elements, the silhouette map, 5 balls at brittle pixels around the "
+             "figure, 1.65 s: 1 s after the last shot; the centre shot: one 15 m/s ball at the torso, 0.6 s) and "
+             "the new maps' scenes `scenes/{tree,cactus,arch,lettering}.toml` (5 balls each at brittle pixels, "
+             "1.65 s). p0 = 1, pH = 0.001 and, unless the row says otherwise, n = 30: the paper's values. "
+             "Mean ± standard deviation over seeds.",
+             "", "Definitions: an element is *kept* when it is within 2r of where it was at t = 0; `shape IoU` = "
+             "|kept ∩ hard| / |kept ∪ hard| (hard: the element's centre on a hard pixel); `standing-fragment IoU` "
+             "the earlier measure (the hard region against the largest fragment whose median displacement is "
+             f"under 2r); the arms survive in a run when {ARM_KEPT:.0%} of their elements (hard, |x| > 0.17 m, "
+             "y > 0.5 m) are kept; `hard in one piece` the fraction of hard elements in their largest fragment; "
+             "`brittle single fraction` the fraction of the brittle elements left as single elements; `size "
+             "spread` the standard deviation of ln(fragment diameter); Rosin-Rammler d63 and k from the fit of "
+             "docs/fracture.md.", "", f"Targets (issue 11): {TARGETS}; uniform strengths at the same mean "
+             "strength: shape IoU <= 0.5; the centre shot breaks the shape and its largest piece holds >= 0.8 of "
+             "it.", "", "## The silhouette", ""]
+    lines += table(by, list(CONFIGS))
+    lines += ["", "## The centre shot (figure 11)", ""]
+    lines += table(by, list(CENTRE_CONFIGS))
+    lines += ["", "## New maps (shape grouping, the silhouette scene's material and defaults)", ""]
+    lines += table(by, [f"{m}, {SHAPE}" for m in NEW_MAPS])
     lines += ["", "## Step time and regrouping (claim 5)", "",
               "| strengths | ms per step | regroup ms | largest change of any element's position, velocity or orientation by the regroup |",
               "|---|---|---|---|"]
@@ -165,53 +191,60 @@ def write_report(result):
 
 
 def verdicts(rows):
-    """Each claim judged against the spread over seeds: a difference counts when the means differ by
-    more than the larger standard deviation."""
+    """Each claim judged against the targets, and differences against the spread over seeds."""
     def stat(cfg, key):
         v = [r[key] for r in rows if r["config"] == cfg and r[key] is not None and np.isfinite(r[key])]
         return (float(np.mean(v)), float(np.std(v))) if v else (float("nan"), float("nan"))
 
-    def clearly(a, b):  # a clearly larger than b
-        return a[0] - b[0] > max(a[1], b[1])
-
     def fmt(x):
         return f"{x[0]:.2f} ± {x[1]:.2f}"
+
+    def arms(cfg):
+        v = [r["arms_survive"] for r in rows if r["config"] == cfg and r["arms_survive"] is not None]
+        return sum(v), len(v)
+
+    def meets(cfg):
+        iou, spread, single = stat(cfg, "shape_iou"), stat(cfg, "fragment_size_spread"), stat(cfg, "brittle_single_fraction")
+        return iou[0] >= 0.9 and spread[0] >= 0.35 and single[0] < 0.5
     out = []
-    h30, h0, uni, bi = "hierarchical n=30", "hierarchical n=0.001", "uniform", "binary"
-    iou = {c: stat(c, "shape_iou") for c in (h30, h0, uni, bi)}
-    arm = {c: stat(c, "arm_survival") for c in (h30, h0, uni, bi)}
-    spread = {c: stat(c, "fragment_size_spread") for c in (h30, h0, uni, bi)}
-    out.append(
-        f"Claim 1: with the paper's n = 30, the standing piece does NOT follow the silhouette better than with "
-        f"uniform strengths (shape IoU {fmt(iou[h30])} vs {fmt(iou[uni])}). With n = 0.001 it does "
-        f"({fmt(iou[h0])}), " + ("clearly" if clearly(iou[h0], iou[uni]) else "but not clearly") +
-        f", yet arm survival is {fmt(arm[h0])} against {fmt(arm[uni])} uniform: the thin arms often break "
-        f"off with the brittle region. Why: H is {stat(h30, 'levels')[0]:.0f} here (not log2(2048) = 11), so with "
-        "n = 30 only the top two levels (under 1 % of the bonds) are weaker than p = 0.99 and the wall is in "
-        "effect uniform; with n = 0.001 every bond "
-        "above level 0 has p ~ 0.001, which with a map is the binary strategy (see claim 2).")
-    out.append(
-        f"Claim 2: partly. Fragment sizes vary much more with the hierarchy (n = 30: size spread "
-        f"{fmt(spread[h30])}) than without it (binary: {fmt(spread[bi])}, nearly all single elements), as the "
-        f"paper says; but binary cuts the shape as well as n = 0.001 (shape IoU {fmt(iou[bi])} vs "
-        f"{fmt(iou[h0])}, arm survival {fmt(arm[bi])} vs {fmt(arm[h0])}), and n = 30 does not cut it at all, "
-        "so no setting here both keeps the arms and breaks the rest into varied sizes.")
-    n30, n0 = stat(h30, "fragment_count"), stat(h0, "fragment_count")
-    out.append(f"Claim 3: reproduced. n = 0.001 gives {n0[0]:.0f} ± {n0[1]:.0f} fragments, n = 30 "
-               f"{n30[0]:.0f} ± {n30[1]:.0f}.")
-    c30, c0, cb = (stat(c, "hard_in_one_piece") for c in ("centre shot, hierarchical n=30",
-                                                           "centre shot, hierarchical n=0.001", "centre shot, binary"))
-    l30 = stat("centre shot, hierarchical n=30", "largest_fragment_fraction")
-    out.append(f"Claim 4: partly. After one ball at the torso, the largest piece holds {fmt(c30)} of the hard region "
-               f"with the hierarchy (n = 30) and {fmt(cb)} without it (binary), as the paper says; but with n = 30 "
-               f"the hard region is not broken off: the whole wall stays largely one piece (largest fragment "
-               f"{fmt(l30)} of the mass). With n = 0.001 the hard region scatters like binary ({fmt(c0)}).")
+    iou = {c: stat(c, "shape_iou") for c in CONFIGS}
+    spread = {c: stat(c, "fragment_size_spread") for c in CONFIGS}
+    single = {c: stat(c, "brittle_single_fraction") for c in CONFIGS}
+    a_s, a_n = arms(SHAPE)
+    a_l, _ = arms(LITERAL)
+    a_u, _ = arms(UNIFORM)
+    ok1 = iou[SHAPE][0] >= 0.9 and a_s >= 0.8 * a_n and iou[UNIFORM][0] <= 0.5
+    out.append(f"Claim 1: {'reproduced' if ok1 else 'NOT reproduced'}. With the shape grouping at the paper's "
+               f"settings the kept elements follow the silhouette (shape IoU {fmt(iou[SHAPE])}, arms survive in "
+               f"{a_s} of {a_n} seeds); with uniform strengths at the same mean strength {fmt(iou[UNIFORM])} "
+               f"(arms {a_u} of {a_n}); the literal grouping {fmt(iou[LITERAL])} (arms {a_l} of {a_n}).")
+    ok2 = spread[SHAPE][0] >= 0.35 and single[SHAPE][0] < 0.5 and spread[BINARY][0] < spread[SHAPE][0]
+    out.append(f"Claim 2: {'reproduced' if ok2 else 'NOT reproduced'}. Fragment sizes vary with the hierarchy "
+               f"(size spread {fmt(spread[SHAPE])}, {fmt(single[SHAPE])} of the brittle elements single) and are "
+               f"nearly all one size without it (binary: spread {fmt(spread[BINARY])}, single fraction "
+               f"{fmt(single[BINARY])}; shape IoU {fmt(iou[BINARY])}).")
+    n30, n0 = stat(SHAPE, "fragment_count"), stat(SHAPE_N0, "fragment_count")
+    out.append(f"Claim 3: {'reproduced' if n0[0] > n30[0] else 'NOT reproduced'}. n = 0.001 gives "
+               f"{n0[0]:.0f} ± {n0[1]:.0f} fragments, n = 30 {n30[0]:.0f} ± {n30[1]:.0f}.")
+    cs, cl, cb = (stat("centre shot, " + c, "hard_in_one_piece") for c in (SHAPE, LITERAL, BINARY))
+    broke = stat("centre shot, " + SHAPE, "hard_bonds_broken")
+    ok4 = cs[0] >= 0.8 and broke[0] > 0
+    out.append(f"Claim 4: {'reproduced' if ok4 else 'NOT reproduced'}. A ball at the torso breaks "
+               f"{broke[0]:.0f} ± {broke[1]:.0f} of the shape's bonds and its largest piece holds {fmt(cs)} of the "
+               f"hard region with the shape grouping ({fmt(cl)} literal), {fmt(cb)} without the hierarchy (binary).")
+    new = [f"{m}, {SHAPE}" for m in NEW_MAPS]
+    good = [c.split(",")[0] for c in new if meets(c)]
+    out.append(f"New maps: {len(good)} of {len(new)} meet the shape IoU and size targets"
+               + (f" ({', '.join(good)})" if good else "") + "; " +
+               "; ".join(f"{c.split(',')[0]}: IoU {fmt(stat(c, 'shape_iou'))}, spread "
+                         f"{fmt(stat(c, 'fragment_size_spread'))}, single {fmt(stat(c, 'brittle_single_fraction'))}"
+                         for c in new) + ".")
     return out
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
+    ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3, 4, 5])
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--frames", type=int, default=0, help="frames per run (default: the scene's)")
     ap.add_argument("--report-only", action="store_true",
@@ -230,17 +263,22 @@ def main():
         print("\n".join(result["verdicts"]))
         return
     os.environ["SHATTERBOX_CPU_THREADS"] = "1" if args.jobs > 1 else ""
-    jobs = [(label, ov, seed, args.frames, False) for label, ov in CONFIGS.items() for seed in args.seeds]
-    jobs += [(label, ov, seed, args.frames or 36, True) for label, ov in CENTRE_CONFIGS.items()
-             for seed in args.seeds[:2]]
+    jobs = [(label, SCENE, ov, seed, args.frames, False) for label, ov in CONFIGS.items() for seed in args.seeds]
+    jobs += [(label, SCENE, ov, seed, args.frames or 36, True) for label, ov in CENTRE_CONFIGS.items()
+             for seed in args.seeds]
+    jobs += [(f"{m}, {SHAPE}", ROOT / "scenes" / f"{m}.toml", [], seed, args.frames, False)
+             for m in NEW_MAPS for seed in args.seeds]
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         rows = []
         for row in pool.map(run_one, jobs):
             rows.append(row)
             print(f"[{time.perf_counter() - t0:6.0f} s] {row['config']:28s} seed {row['seed']}: iou {row['shape_iou']}, "
-                  f"arms {row['arm_survival']}, fragments {row['fragment_count']}", flush=True)
+                  f"arms {row['arm_kept']}, spread {row['fragment_size_spread']:.3f}, single {row['brittle_single_fraction']}",
+                  flush=True)
     os.environ["SHATTERBOX_CPU_THREADS"] = ""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"runs": rows}, indent=2, default=float) + "\n")  # kept should the rest fail
     with ProcessPoolExecutor(max_workers=1) as pool:  # timing alone on the machine, all threads
         step_time = pool.submit(step_time_and_motion, args.seeds[0]).result()
     result = {"machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
