@@ -278,7 +278,7 @@ def hops_from(seeds, bond_pairs, n_elements, limit: int) -> np.ndarray:
     return hops
 
 
-def shape_levels(bond_pairs, bond_lengths, n_elements, hard_elements, piece_level: int = 5,
+def shape_levels(bond_pairs, bond_lengths, n_elements, hard_elements, piece_level: int = 6,
                  ring_level: int = 2) -> np.ndarray:
     """Levels of the "shape" grouping (`fracture.grouping = "shape"`; docs/fracture.md has a worked example).
 

@@ -161,10 +161,12 @@ class Solver:
             if self._is_awake(i):
                 f, tq = self.f[i], self.tq[i]
                 if ti.static(self.local_damping > 0.0):
-                    # Cundall's non-viscous local damping: each component of the force loses
-                    # alpha |F| against the motion, the same fraction of energy per cycle for a
-                    # slow sway of the whole wall as for a bond's vibration
-                    f -= self.local_damping * ti.abs(f) * ti.math.sign(self.v[i])
+                    # Cundall's non-viscous local damping of the forces the element's bonds and
+                    # contacts exert (not its weight, so free fall stays exact): each component
+                    # loses alpha |F| against the motion, the same fraction of energy per cycle
+                    # for a slow sway of a standing shape as for a bond's vibration
+                    inner = f - s.gravity[None] / self.inv_m[i]
+                    f -= self.local_damping * ti.abs(inner) * ti.math.sign(self.v[i])
                     tq -= self.local_damping * ti.abs(tq) * ti.math.sign(self.w[i])
                 self.v[i] = drag * (self.v[i] + h_kick * f * self.inv_m[i])
                 self.w[i] = drag * (self.w[i] + h_kick * tq * self.inv_i[i])  # isotropic inertia: no gyroscopic term

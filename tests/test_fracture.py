@@ -36,7 +36,7 @@ def test_regroup_changes_strengths_without_moving_anything(sim):
     sim.step(20)
     before = sim.state.to_numpy()
     for n, weak_fraction in ((30.0, (0.0, 0.05)), (0.001, (0.5, 1.0))):
-        sim.regroup(n=n)
+        sim.regroup(n=n, grouping="literal")
         mid = sim.state.to_numpy()
         for key in ("elem_pos", "elem_vel", "elem_quat", "elem_omega", "bond_intact"):
             np.testing.assert_array_equal(before[key], mid[key], err_msg=key)
@@ -56,6 +56,28 @@ def test_regroup_changes_strengths_without_moving_anything(sim):
     assert sim.grouping.hard_elements[y < 0.49].all() and not sim.grouping.hard_elements[y > 0.51].any()
     sim.step(5)  # still steps after a regroup
     assert sim.time_s > before["time_s"]
+
+
+def test_shape_grouping_in_a_simulation_and_anchors_that_follow_the_map(sim):
+    """The default rule under a map: shape bonds level 0, outline at the top level, brittle anchors
+    as weak as that level; the literal rule leaves every anchor at full strength."""
+    from sim.grouping import shape_levels
+    md = sim.model
+    g = sim.regroup(load_map(ROOT / "maps" / "silhouette.png"), grouping="shape", n=30.0)
+    f = sim.scene.fracture
+    hard = g.hard_elements
+    np.testing.assert_array_equal(g.levels, shape_levels(md.bond_pairs, md.bond_rest_length, md.n_elements, hard,
+                                                         f.piece_level, f.ring_level))
+    ends = hard[md.bond_pairs]
+    np.testing.assert_array_equal(g.hard_bonds, ends.all(axis=1))
+    assert np.all(g.levels[ends[:, 0] != ends[:, 1]] == g.top_level == f.piece_level + 1)
+    anchors = sim.state.elem_anchor_strength.to_numpy()
+    np.testing.assert_allclose(anchors, np.where(hard, f.p0, f.pH), rtol=1e-6)
+    sim.regroup(grouping="literal")
+    np.testing.assert_array_equal(sim.state.elem_anchor_strength.to_numpy(), 1.0)
+    sim.regroup(grouping="shape")
+    sim.reset()  # a reset keeps the anchors' strengths with the bonds'
+    np.testing.assert_allclose(sim.state.elem_anchor_strength.to_numpy(), np.where(hard, f.p0, f.pH), rtol=1e-6)
 
 
 def test_baselines_have_the_matched_mean_strength():

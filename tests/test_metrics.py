@@ -4,7 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from sim.metrics import fragment_statistics, rosin_rammler_fit, shape_iou, standing_fragments
+from sim.metrics import (fragment_statistics, rosin_rammler_fit, shape_iou, shape_statistics, standing_fragment_iou,
+                         standing_fragments)
 
 
 def test_standing_and_iou():
@@ -15,9 +16,26 @@ def test_standing_and_iou():
     assert standing_fragments(frag, pos, pos0, 0.034).tolist() == [0, 1]
     hard = np.array([True, True, False, True, False, False])
     # largest standing fragment = {0, 1, 2}; hard = {0, 1, 3}: IoU = 2 / 4
-    assert shape_iou(hard, frag, pos, pos0, 0.034) == pytest.approx(0.5)
-    assert shape_iou(hard, frag, pos + 1.0, pos0, 0.034) == 0.0  # nothing standing
-    assert math.isnan(shape_iou(np.zeros(6, bool), frag, pos, pos0, 0.034))
+    assert standing_fragment_iou(hard, frag, pos, pos0, 0.034) == pytest.approx(0.5)
+    assert standing_fragment_iou(hard, frag, pos + 1.0, pos0, 0.034) == 0.0  # nothing standing
+    assert math.isnan(standing_fragment_iou(np.zeros(6, bool), frag, pos, pos0, 0.034))
+    # kept = within the tolerance of the start: {0, 1, 2, 3}; hard = {0, 1, 3}: IoU = 3 / 4
+    assert shape_iou(hard, pos, pos0, 0.034) == pytest.approx(0.75)
+    pos[2] += [0.0, 0.0, 0.0339]   # just inside the tolerance: still kept
+    assert shape_iou(hard, pos, pos0, 0.034) == pytest.approx(0.75)
+    pos[2] += [0.0, 0.0, 0.0002]   # just outside: gone, and the kept set is the hard set
+    assert shape_iou(hard, pos, pos0, 0.034) == pytest.approx(1.0)
+    assert shape_iou(hard, pos + 1.0, pos0, 0.034) == 0.0
+    assert math.isnan(shape_iou(np.zeros(6, bool), pos, pos0, 0.034))
+
+
+def test_shape_statistics():
+    hard = np.array([True, True, False, False, False, False])
+    frag = np.array([0, 1, 2, 3, 3, 4])   # hard split 1 + 1; brittle: single, pair, single
+    st = shape_statistics(hard, frag)
+    assert st["brittle_single_fraction"] == pytest.approx(0.5)
+    assert st["hard_largest_piece_fraction"] == pytest.approx(0.5)
+    assert shape_statistics(np.zeros(6, bool), frag)["hard_largest_piece_fraction"] is None
 
 
 def test_rosin_rammler_recovers_known_parameters():

@@ -36,6 +36,30 @@ def test_free_fall(arch):
     assert vy == pytest.approx(-9.81 * t, rel=tol(arch, 1e-10, 1e-5))
 
 
+@cpu_only
+def test_local_damping_spares_free_fall_and_damps_a_bond(arch):
+    """Cundall's local damping acts on the bond and contact forces, not on the weight: free fall is
+    still exact, and an undamped bond's oscillation (its dashpot is 0) decays: each cycle takes
+    about 4 alpha of its energy, so its amplitude falls to ~(1 - 2 alpha) per cycle."""
+    alpha = 0.1
+    scene = load_scene(SCENES / "falling_sphere.toml", [f"material.local_damping={alpha}"])
+    sim = make_sim(scene, arch)
+    for _ in range(50):
+        sim.step_frame()
+    t = sim.time_s
+    assert sim.state.to_numpy()["elem_vel"][0, 1] == pytest.approx(-9.81 * t, rel=1e-9)
+    scene = load_scene(SCENES / "two_bonded.toml", [f"material.local_damping={alpha}"])
+    sim = make_sim(scene, arch)
+    stretch = []
+    for _ in range(240):  # 2.4 periods of ~99 frames
+        sim.step_frame()
+        p = sim.state.elem_pos.to_numpy()
+        stretch.append(np.linalg.norm(p[1] - p[0]) - 0.04)
+    stretch = np.abs(np.array(stretch))
+    first, later = stretch[:60].max(), stretch[180:].max()
+    assert later < 0.8 * first   # damped (undamped, the test_bond_axial_oscillation_period bond keeps its amplitude)
+
+
 def test_bond_axial_oscillation_period(arch):
     scene = load_scene(SCENES / "two_bonded.toml")
     sim = make_sim(scene, arch)
