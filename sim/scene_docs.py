@@ -38,7 +38,9 @@ so nothing starts pressed into the floor.
 The wall stands on the floor and is tied to it: every element whose centre lies within
 `wall.anchor_height_m` of the bottom is held at its initial point by a breakable zero-length gap
 spring (stiffness `material.bond_stiffness_n_m`), the wall's foundation. An anchor breaks when its
-element moves more than `bond_break_strain x 2r x anchor_strength` away. Set `anchor_height_m = 0`
+element moves more than `bond_break_strain x (2r + skin) x anchor_strength x p` away, p being 1 except
+under a map with the shape grouping, where the foundation follows the map: p0 under the shape, pH
+under the brittle region (whose pieces then fall away freely). Set `anchor_height_m = 0`
 for a free-standing wall (a 1 m tall, 8 cm deep wall of these soft bonds then slowly topples).
 
 ## Bonds
