@@ -91,7 +91,8 @@ def step_time_and_motion(seed: int, steps: int = 400, rounds: int = 3):
     """Claim 5 in one process: ms per step under each strength setting (best of `rounds`, settings
     interleaved so machine noise hits them alike), and the motion a regroup causes."""
     from sim import Simulation, load_scene
-    scene = load_scene(SCENE, [f"sim.seed={seed}"])
+    # sleeping off: a settled wall that nothing hits sleeps, and a step of sleepers times nothing
+    scene = load_scene(SCENE, [f"sim.seed={seed}", "sim.sleep=false"])
     sim = Simulation.from_scene(scene, arch="cpu")
     sim.step(50)
     out = {}

@@ -338,6 +338,10 @@ SAMPLE_FRACTIONS = {                     # name: (min, max) hard fraction
     "star.png": (0.10, 0.50),
     "ring.png": (0.10, 0.50),
     "letters.png": (0.10, 0.50),
+    "tree.png": (0.10, 0.50),
+    "cactus.png": (0.10, 0.50),
+    "arch.png": (0.10, 0.50),
+    "lettering.png": (0.10, 0.50),
 }
 
 

@@ -415,9 +415,11 @@ def test_bool_inside_a_vector(tmp_path):
 # --- --set overrides -----------------------------------------------------------------------------
 
 def test_override_a_number():
+    base = load_scene(DEFAULT).material.bond_break_strain
+    assert base != 0.02
     scene = load_scene(DEFAULT, ["material.bond_break_strain=0.02"])
     assert scene.material.bond_break_strain == 0.02
-    assert load_scene(DEFAULT).material.bond_break_strain == MaterialSpec().bond_break_strain  # file untouched
+    assert load_scene(DEFAULT).material.bond_break_strain == base  # the file's value: nothing left behind
 
 
 def test_override_a_whole_number_and_a_bool():
