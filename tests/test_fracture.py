@@ -70,7 +70,8 @@ def test_shape_grouping_in_a_simulation_and_anchors_that_follow_the_map(sim):
                                                          f.piece_level, f.ring_level))
     ends = hard[md.bond_pairs]
     np.testing.assert_array_equal(g.hard_bonds, ends.all(axis=1))
-    assert np.all(g.levels[ends[:, 0] != ends[:, 1]] == g.top_level == f.piece_level + 1)
+    assert g.top_level == f.piece_level + 1
+    assert np.all(g.levels[ends[:, 0] != ends[:, 1]] == g.top_level)
     anchors = sim.state.elem_anchor_strength.to_numpy()
     np.testing.assert_allclose(anchors, np.where(hard, f.p0, f.pH), rtol=1e-6)
     sim.regroup(grouping="literal")
