@@ -60,7 +60,7 @@ class FractureControl:
 
     def _map_grouping(self, bmap, threshold, rule=("literal", 0, 0)):
         """Hard masks and hierarchy levels for a map, recomputed only when the map, threshold or rule
-        (grouping, piece_level) changes. The cache holds the map itself and compares identity, so a
+        (grouping, piece_level, ring_level) changes. The cache holds the map itself and compares identity, so a
         new map object can never be mistaken for a freed one."""
         c = self._cached
         if c is None or c[0] is not bmap or c[1] != threshold or c[2] != rule:
