@@ -119,3 +119,26 @@ def test_every_shipped_scene_loads_and_map_scenes_aim_at_brittle_pixels():
             pts = np.array([s.position_m for s in scene.shots])
             u, v = wall_face_uv(pts, (-0.5, 0.0, -0.04), (0.5, 1.0, 0.04))
             assert not bmap.is_hard(u, v).any(), f"{path.name}: a shot is aimed at the hard region"
+
+
+def test_anchors_under_the_brittle_region_let_go_first():
+    """The kernel breaks each anchor at its own strength: pushed sideways, a tiny wall under the
+    silhouette map (feet hard, the floor between them brittle) loses anchors only under the brittle
+    region, and some of those go; the literal rule (every anchor at full strength) loses none."""
+    broken = {}
+    for grouping in ("shape", "literal"):
+        scene = load_scene(ROOT / "tests" / "scenes" / "tiny_wall.toml",
+                           [f'fracture.map="{(ROOT / "maps" / "silhouette.png").as_posix()}"',
+                            "fracture.strategy=hierarchical", f"fracture.grouping={grouping}"])
+        scene.shots = []
+        s = Simulation.from_scene(scene, arch="cpu")
+        s.set_gravity((3.0, -9.81, 0.0))
+        for _ in range(6):
+            s.step_frame()
+        snap = s.state.to_numpy()
+        anchors = s.model.anchor_elem
+        broken[grouping] = anchors[~snap["elem_anchored"][anchors]]
+        hard = s.grouping.hard_elements
+    assert len(broken["shape"]) > 0 and not hard[broken["shape"]].any()
+    assert len(broken["literal"]) == 0
+    assert hard[s.model.anchor_elem].any() and (~hard[s.model.anchor_elem]).any()
