@@ -43,6 +43,7 @@ CONFIGS = {
 }
 CENTRE_CONFIGS = {"centre shot, " + SHAPE: [], "centre shot, " + LITERAL: ["fracture.grouping=literal"],
                   "centre shot, " + BINARY: ["fracture.strategy=binary", "fracture.binary_brittle_strength=0.001"]}
+MAP_CONFIGS = {m: f"{m}, {SHAPE}" for m in NEW_MAPS}   # the new maps' rows
 ARM_KEPT = 0.9   # the arms survive in a run when this fraction of their elements is kept
 CENTRE_FRAMES = 66   # the centre shot's run: 1.1 s, 1 s after its ball
 
@@ -130,7 +131,7 @@ def summarise(rows, key):
 TARGETS = "shape IoU >= 0.9, arms survive in >= 4 of 5 seeds, size spread >= 0.35, brittle single elements < 0.5"
 
 
-def table(by, configs, arms=True):
+def table(by, configs):
     head = ("| configuration | shape IoU | standing-fragment IoU | arms survive | hard in one piece | fragments | "
             "brittle single fraction | size spread | Rosin-Rammler d63 (m) | Rosin-Rammler k |")
     lines = [head, "|---" * 10 + "|"]
@@ -174,7 +175,7 @@ def write_report(result):
     lines += ["", "## The centre shot (figure 11)", ""]
     lines += table(by, list(CENTRE_CONFIGS))
     lines += ["", "## New maps (shape grouping, the silhouette scene's material and defaults)", ""]
-    lines += table(by, [f"{m}, {SHAPE}" for m in NEW_MAPS])
+    lines += table(by, list(MAP_CONFIGS.values()))
     lines += ["", "## Step time and regrouping (claim 5)", "",
               "| strengths | ms per step | regroup ms | largest change of any element's position, velocity or orientation by the regroup |",
               "|---|---|---|---|"]
@@ -238,7 +239,7 @@ def verdicts(rows):
     out.append(f"Claim 4: {'reproduced' if ok4 else 'NOT reproduced'} for the hierarchy. A ball at the torso breaks "
                f"{broke[0]:.0f} ± {broke[1]:.0f} of the shape's bonds and its largest piece holds {fmt(cs)} of the "
                f"hard region with the shape grouping ({fmt(cl)} literal); {contrast} ({fmt(cb)}).")
-    new = [f"{m}, {SHAPE}" for m in NEW_MAPS]
+    new = list(MAP_CONFIGS.values())
     good = [c.split(",")[0] for c in new if meets(c)]
     out.append(f"New maps: {len(good)} of {len(new)} meet the shape IoU and size targets"
                + (f" ({', '.join(good)})" if good else "") + "; " +
@@ -275,8 +276,8 @@ def main():
     jobs = [(label, SCENE, ov, seed, args.frames, False) for label, ov in CONFIGS.items() for seed in args.seeds]
     jobs += [(label, SCENE, ov, seed, args.frames or CENTRE_FRAMES, True) for label, ov in CENTRE_CONFIGS.items()
              for seed in args.seeds]
-    jobs += [(f"{m}, {SHAPE}", ROOT / "scenes" / f"{m}.toml", [], seed, args.frames, False)
-             for m in NEW_MAPS for seed in args.seeds]
+    jobs += [(label, ROOT / "scenes" / f"{m}.toml", [], seed, args.frames, False)
+             for m, label in MAP_CONFIGS.items() for seed in args.seeds]
     previous = []
     if args.rerun is not None:
         jobs = [j for j in jobs if args.rerun in j[0]]
@@ -292,8 +293,7 @@ def main():
                   flush=True)
     os.environ["SHATTERBOX_CPU_THREADS"] = ""
     if args.rerun is not None:
-        order = {label: k for k, label in enumerate(list(CONFIGS) + list(CENTRE_CONFIGS) +
-                                                    [f"{m}, {SHAPE}" for m in NEW_MAPS])}
+        order = {label: k for k, label in enumerate(list(CONFIGS) + list(CENTRE_CONFIGS) + list(MAP_CONFIGS.values()))}
         result["runs"] = sorted(previous + rows, key=lambda r: (order.get(r["config"], 99), r["seed"]))
         result["verdicts"] = verdicts(result["runs"])
         out.write_text(json.dumps(result, indent=2, default=float) + "\n")

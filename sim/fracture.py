@@ -100,8 +100,7 @@ class FractureControl:
             if spec.grouping == "shape" and hard_elements is not None and hard_elements.any():
                 # the foundation follows the map: the shape stands on anchors of level 0, the
                 # brittle region on anchors of the top level, so its pieces fall away freely
-                top = strength_from_levels(np.array([0, hier_levels.max()]), spec.p0, spec.pH, spec.n)
-                anchors = np.where(hard_elements, top[0], top[1])
+                anchors = np.where(hard_elements, spec.p0, spec.pH)   # eq. 1 at h = 0 and h = H
             return Grouping("hierarchical", hier_levels.astype(np.int32), hier_strength, hard, hard_elements, anchors)
         if spec.strategy == "uniform":
             p = spec.uniform_strength or (float(hier_strength.mean()) if hard is not None else spec.p0)

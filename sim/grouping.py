@@ -283,7 +283,8 @@ def shape_levels(bond_pairs, bond_lengths, n_elements, hard_elements, piece_leve
     """Levels of the "shape" grouping (`fracture.grouping = "shape"`; docs/fracture.md has a worked example).
 
     The paper's map rule (`bond_levels` with the hard bonds at level 0) puts the hard shape's
-    outline at middle levels, which eq. 1 with n = 30 leaves nearly as strong as the shape itself:
+    outline at the lowest levels (0-1 on the silhouette), which eq. 1 with n = 30 leaves as strong as
+    the shape itself:
     the shape is not cut out. This rule keeps the paper's hierarchy but decides which bonds reach
     the top level H = L + 1 (L = piece_level), the only level eq. 1 with a large n makes weak:
 
