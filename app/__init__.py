@@ -1,1 +1,2 @@
-"""Shatterbox front ends: command line (and later viewers, recorder, sandbox app)."""
+"""Shatterbox front ends: the command line (commands/), rendering and recording (render/), and the
+interactive sandbox app (sandbox/). The engine (sim/) never imports this package."""

@@ -21,7 +21,7 @@ sys.path.insert(0, str(ROOT))
 
 from sim import Scene, Shot, WallSpec  # noqa: E402
 from bench.results_io import figure, machine, save_figure, save_results  # noqa: E402
-from sim.model import build_model  # noqa: E402
+from sim.build.model import build_model  # noqa: E402
 from sim.simulation import Simulation  # noqa: E402
 
 PAPER_ELEMENTS, PAPER_SIDE_M = 2048, 1.0
@@ -61,7 +61,7 @@ def launch_overhead(repeats: int = 20000) -> float:
 
 def render_rate(frames: int = 6):
     """The default scene's seconds per frame: stepping only, and stepping + 1280x720 offscreen render."""
-    from app.viewers import OffscreenViewer
+    from app.render.viewers import OffscreenViewer
     from sim import load_scene
     sim = Simulation.from_scene(load_scene(ROOT / "scenes" / "default.toml"), with_cells=True)
     viewer = OffscreenViewer(size=(1280, 720))

@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from app.xdriver import AppDriver, VirtualDisplay  # noqa: E402
+from tests.tools.xdriver import AppDriver, VirtualDisplay  # noqa: E402
 
 
 class Tour(AppDriver):

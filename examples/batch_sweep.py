@@ -13,7 +13,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from app.batch import batch_from_dict, report, run_batch  # noqa: E402
+from app.commands.batch import batch_from_dict, report, run_batch  # noqa: E402
 
 BATCH = {
     "batch": {"name": "star_sweep", "frames": 40, "size": "320x240", "color_mode": "fragment"},

@@ -3,10 +3,10 @@
 Taichi is imported only when a simulation is made (`Simulation`), so scene handling and the numpy
 builders load fast and print nothing.
 """
-from .model import Model, build_model
-from .scene import (BondSpec, DebrisSpec, ElementsSpec, FloorSpec, FractureSpec, MaterialSpec, Scene, SceneError, Shot, SimSpec,
+from sim.build.model import Model, build_model
+from sim.scene.spec import (BondSpec, DebrisSpec, ElementsSpec, FloorSpec, FractureSpec, MaterialSpec, Scene, SceneError, Shot, SimSpec,
                     WallSpec, validate_scene)
-from .scene_file import load_scene, scene_from_dict
+from sim.scene.file import load_scene, scene_from_dict
 
 __all__ = ["BondSpec", "DebrisSpec", "ElementsSpec", "FloorSpec", "FractureSpec", "MaterialSpec", "Model", "Scene", "SceneError", "Shot",
            "SimSpec", "Simulation", "WallSpec", "build_model", "load_scene", "scene_from_dict", "validate_scene"]
@@ -14,6 +14,6 @@ __all__ = ["BondSpec", "DebrisSpec", "ElementsSpec", "FloorSpec", "FractureSpec"
 
 def __getattr__(name):
     if name == "Simulation":
-        from .simulation import Simulation
+        from sim.simulation import Simulation
         return Simulation
     raise AttributeError(f"module 'sim' has no attribute {name!r}")

@@ -17,16 +17,16 @@ from pathlib import Path
 
 import numpy as np
 
-from .fragments import fragment_ids, fragment_table
-from .model import Model, build_model
+from sim.measure.fragments import fragment_ids, fragment_table
+from sim.build.model import Model, build_model
 
-from .fracture import FractureControl, Grouping, load_scene_map
-from .metrics import fragment_statistics, shape_iou, shape_statistics, standing_fragment_iou
-from .scene import FractureSpec, Scene, SceneError, check_value
+from sim.fracture.strengths import FractureControl, Grouping, load_scene_map
+from sim.measure.metrics import fragment_statistics, shape_iou, shape_statistics, standing_fragment_iou
+from sim.scene.spec import FractureSpec, Scene, SceneError, check_value
 
 KEEP = object()  # regroup(): keep the current map
 
-from .bonds import CRITERIA
+from sim.build.bonds import CRITERIA
 
 
 FREE_FALL_M = 10.0  # m: the speed limit of check_health allows a fall from this high
@@ -43,9 +43,9 @@ class SimulationDiverged(RuntimeError):
 
 class Simulation:
     def __init__(self, model: Model, arch: str | None = None, precision: str | None = None):
-        from .runtime import init_taichi
-        from .solver import Solver
-        from .state import State
+        from sim.step.runtime import init_taichi
+        from sim.step.solver import Solver
+        from sim.step.state import State
         scene = model.scene
         self.arch_requested = arch or scene.sim.arch
         self.precision = precision or scene.sim.precision
@@ -110,14 +110,14 @@ class Simulation:
         self.scene.debris.enabled = bool(enabled)
         self.state.debris_feed_on = bool(enabled)  # the step records collision energies only for debris
         if enabled and self._debris is None:
-            from .debris import Debris
+            from sim.step.debris import Debris
             self._debris = Debris(self.state, self.scene.debris, self.scene.sim.seed)
         if enabled:
             self._debris.last_time = self.time_s
 
     @property
     def debris(self):
-        """The `sim.debris.Debris` while debris are on, else None."""
+        """The `sim.step.debris.Debris` while debris are on, else None."""
         return self._debris if self.scene.debris.enabled else None
 
     def speed_limit_m_s(self) -> float:
@@ -186,7 +186,7 @@ class Simulation:
         t0 = time.perf_counter()
         st = self.state
         if self.model.n_bonds and len(self.model.anchor_elem):  # start from the static solution
-            from .equilibrium import rotvec_to_quat, static_equilibrium
+            from sim.step.equilibrium import rotvec_to_quat, static_equilibrium
             u, theta = static_equilibrium(self.model, self.scene.sim.gravity_m_s2)
             st.elem_pos.from_numpy((self.model.elem_pos0 + u).astype(st._np_float))
             st.elem_quat.from_numpy(rotvec_to_quat(theta).astype(st._np_float))
@@ -283,7 +283,7 @@ class Simulation:
     def play_shots(self):
         """Fire the scene's scripted shots again, their times counted from now (balls in their
         slots are replaced)."""
-        from .model import shot_arrays
+        from sim.build.model import shot_arrays
         shots, k = shot_arrays(self.scene), len(self.scene.shots)
         st, now = self.state, self.time_s
         for slot in range(k):
@@ -316,7 +316,7 @@ class Simulation:
 
     def energies(self, snap: dict | None = None) -> dict:
         """Kinetic, gravitational, bond and contact energies in J, computed in float64 on the host."""
-        from .energy import energies
+        from sim.measure.energy import energies
         return energies(self.model, snap or self.state.to_numpy())
 
     def shape_iou(self, snap: dict | None = None):

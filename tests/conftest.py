@@ -52,7 +52,7 @@ cpu_only = pytest.mark.parametrize("arch", ["cpu"], indirect=True)
 
 @functools.lru_cache(maxsize=None)
 def _offscreen():
-    from app.viewers import offscreen_available
+    from app.render.viewers import offscreen_available
     return offscreen_available()
 
 

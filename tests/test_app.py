@@ -28,14 +28,14 @@ def display():
     _require("Xvfb")
     _require("xdotool")
     require_offscreen()
-    from app.xdriver import VirtualDisplay
+    from tests.tools.xdriver import VirtualDisplay
     with VirtualDisplay("1280x800x24") as d:
         yield d
 
 
 @pytest.fixture(scope="module")
 def app(display, tmp_path_factory):
-    from app.xdriver import AppDriver
+    from tests.tools.xdriver import AppDriver
     a = AppDriver([SCENES / "app_wall.toml", "--paused", "--size", f"{W}x{H}"], display,
                   tmp_path_factory.mktemp("app"))
     yield a

@@ -18,7 +18,7 @@ from conftest import ROOT, SCENES, require_offscreen
 from PIL import Image
 from test_record import read_video
 
-from app.batch import load_batch, report, run_batch
+from app.commands.batch import load_batch, report, run_batch
 from sim.scene import SceneError
 
 W, H, FRAMES = 160, 120, 3
@@ -47,7 +47,7 @@ def write_batch(folder, text, name="batch.toml"):
 
 
 def shatterbox_batch(path, *flags, timeout=300):
-    return subprocess.run([sys.executable, "-m", "app.cli", "batch", str(path), *map(str, flags)], cwd=ROOT,
+    return subprocess.run([sys.executable, "-m", "app", "batch", str(path), *map(str, flags)], cwd=ROOT,
                           capture_output=True, text=True, timeout=timeout)
 
 
@@ -103,7 +103,7 @@ def test_ctrl_c_stops_and_still_writes_the_table(offscreen, folder):
     path = write_batch(folder, HEAD.replace(f"frames = {FRAMES}", "frames = 400") + SWEEP)
     # started with SIGINT ignored, as a non-interactive shell starts `shatterbox batch ... &`: the
     # batch and its runs must take the interrupt anyway
-    proc = subprocess.Popen([sys.executable, "-m", "app.cli", "batch", str(path), "--out", str(out), "--quiet"],
+    proc = subprocess.Popen([sys.executable, "-m", "app", "batch", str(path), "--out", str(out), "--quiet"],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
     first_log = out / f"{NAMES[0]}.log"

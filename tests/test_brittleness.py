@@ -9,8 +9,8 @@ import pytest
 from PIL import Image, ImageFile
 from scipy import ndimage
 
-from sim import brittleness
-from sim.brittleness import BrittlenessMap, MapError, hard_bonds, load_map, map_from_array, wall_face_uv
+from sim.scene import brittleness
+from sim.scene.brittleness import BrittlenessMap, MapError, hard_bonds, load_map, map_from_array, wall_face_uv
 
 MAPS = Path(__file__).resolve().parents[1] / "maps"
 LO = np.array([-0.5, 0.0, -0.1])   # a 1 m wall resting on the floor, front face at z = +0.1

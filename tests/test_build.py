@@ -4,9 +4,9 @@ import pytest
 from scipy.spatial import Delaunay, cKDTree
 
 from sim import Scene, WallSpec, build_model
-from sim.bonds import bond_adjacency, delaunay_edges
-from sim.fragments import fragment_ids, fragment_table
-from sim.packing import pack_box, spatial_order
+from sim.build.bonds import bond_adjacency, delaunay_edges
+from sim.measure.fragments import fragment_ids, fragment_table
+from sim.build.packing import pack_box, spatial_order
 
 
 @pytest.fixture(scope="module")
@@ -118,6 +118,6 @@ def test_small_wall_builds_with_requested_count():
 def test_scene_docs_are_up_to_date():
     from pathlib import Path
 
-    from sim.scene_docs import render_markdown
+    from sim.scene.docs import render_markdown
     doc = (Path(__file__).resolve().parents[1] / "docs" / "scenes.md").read_text(encoding="utf-8")
-    assert doc == render_markdown(), "docs/scenes.md is stale: python -m sim.scene_docs > docs/scenes.md"
+    assert doc == render_markdown(), "docs/scenes.md is stale: python -m sim.scene.docs > docs/scenes.md"

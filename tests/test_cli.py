@@ -40,7 +40,7 @@ N_BALL_SLOTS = 16  # sim.max_balls default
 
 
 def shatterbox(*args, timeout=120):
-    return subprocess.run([sys.executable, "-m", "app.cli", *map(str, args)], cwd=ROOT,
+    return subprocess.run([sys.executable, "-m", "app", *map(str, args)], cwd=ROOT,
                           capture_output=True, text=True, timeout=timeout)
 
 
@@ -338,10 +338,10 @@ def test_map_flag_groups_the_wall(tmp_path):
 
 def test_run_does_no_rendering_work():
     """`shatterbox run` builds no Voronoi cells and never imports the renderer or the video writer."""
-    code = ("import sys; import sim.voronoi as v; calls = []; f = v.clipped_voronoi_cells; "
+    code = ("import sys; import sim.build.voronoi as v; calls = []; f = v.clipped_voronoi_cells; "
             "v.clipped_voronoi_cells = lambda *a, **k: calls.append(1) or f(*a, **k); "
-            "from app.cli import main; rc = main(['run', sys.argv[1], '--frames', '1', '--quiet']); "
-            "bad = [m for m in ('app.render', 'app.viewers', 'imageio') if m in sys.modules]; "
+            "from app.commands.cli import main; rc = main(['run', sys.argv[1], '--frames', '1', '--quiet']); "
+            "bad = [m for m in ('app.render.scene_draw', 'app.render.viewers', 'imageio') if m in sys.modules]; "
             "print('RESULT', rc, len(calls), bad)")
     proc = subprocess.run([sys.executable, "-c", code, str(ROOT / "tests" / "scenes" / "tiny_wall.toml")], cwd=ROOT,
                           capture_output=True, text=True, timeout=120)

@@ -1,4 +1,4 @@
-"""Hierarchical bond grouping (sim/grouping.py; paper 3.2 / figure 2, section 4 / figure 4).
+"""Hierarchical bond grouping (sim/fracture/grouping.py; paper 3.2 / figure 2, section 4 / figure 4).
 
 Hand-made graphs with the levels worked out in the comments, invariants on random 3-D Delaunay
 graphs, and the fast implementation checked against `reference_levels` below: a literal,
@@ -13,7 +13,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import Delaunay
 
-from sim.grouping import bond_levels, strength_from_levels
+from sim.fracture.grouping import bond_levels, strength_from_levels
 
 
 # ----------------------------------------------------------------------------------------------

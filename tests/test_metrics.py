@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from sim.metrics import (fragment_statistics, rosin_rammler_fit, shape_iou, shape_statistics, standing_fragment_iou,
+from sim.measure.metrics import (fragment_statistics, rosin_rammler_fit, shape_iou, shape_statistics, standing_fragment_iou,
                          standing_fragments)
 
 

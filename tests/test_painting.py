@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from app.orbit import MAX_DISTANCE_M, MIN_DISTANCE_M, OrbitCamera
-from app.painting import MapCanvas, brush_alpha, camera_ray, wall_hit
-from app.render import Camera
-from sim.brittleness import hard_bonds, load_map, map_from_array
+from app.render.orbit import MAX_DISTANCE_M, MIN_DISTANCE_M, OrbitCamera
+from app.sandbox.painting import MapCanvas, brush_alpha, camera_ray, wall_hit
+from app.render.scene_draw import Camera
+from sim.scene.brittleness import hard_bonds, load_map, map_from_array
 
 LO = np.array([-0.5, 0.0, -0.04])   # the default 1 m wall, front face at z = +0.04
 HI = np.array([0.5, 1.0, 0.04])

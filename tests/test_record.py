@@ -26,7 +26,7 @@ def scene_file():
 
 
 def record(*args, timeout=180):
-    return subprocess.run([sys.executable, "-m", "app.cli", "record", *map(str, args)], cwd=ROOT,
+    return subprocess.run([sys.executable, "-m", "app", "record", *map(str, args)], cwd=ROOT,
                           capture_output=True, text=True, timeout=timeout)
 
 
@@ -102,8 +102,8 @@ def test_unwritable_output_folder_exits_2(scene_file, tmp_path):
 
 
 def test_interrupted_recording_is_playable(offscreen, scene_file, tmp_path):
-    from app.cli import build_parser
-    from app.record import record_scene
+    from app.commands.cli import build_parser
+    from app.commands.record import record_scene
 
     out = tmp_path / "cut.mp4"
     args = build_parser().parse_args(["record", str(scene_file), "--frames", "6", "--fps", str(FPS),
@@ -122,8 +122,8 @@ def test_interrupted_recording_is_playable(offscreen, scene_file, tmp_path):
 
 
 def test_cli_colour_modes_match_the_renderer():
-    from app.record import COLOR_MODES
-    from app.render import COLOR_MODES as RENDER_MODES
+    from app.commands.record import COLOR_MODES
+    from app.render.scene_draw import COLOR_MODES as RENDER_MODES
     assert COLOR_MODES == RENDER_MODES
 
 

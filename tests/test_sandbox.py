@@ -9,7 +9,7 @@ from sim import load_scene
 
 @pytest.fixture(scope="module")
 def box(tmp_path_factory):
-    from app.sandbox import Sandbox
+    from app.sandbox.sandbox import Sandbox
     out = tmp_path_factory.mktemp("sandbox")
     return Sandbox(load_scene(SCENES / "app_wall.toml"), size=(640, 360), out_dir=out, paused=True,
                    autosave=out / "autosave.png")

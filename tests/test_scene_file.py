@@ -11,7 +11,7 @@ from conftest import ROOT, SCENES
 
 import sim
 from sim.scene import ElementsSpec, MaterialSpec, Scene, SceneError, Shot, SimSpec, WallSpec, validate_scene
-from sim.scene_file import load_scene, parse_override, scene_from_dict
+from sim.scene.file import load_scene, parse_override, scene_from_dict
 
 DEFAULT = ROOT / "scenes" / "default.toml"
 

@@ -1,10 +1,10 @@
-"""The shape grouping (sim.grouping.shape_levels): the worked example of docs/fracture.md, and its
+"""The shape grouping (sim.fracture.grouping.shape_levels): the worked example of docs/fracture.md, and its
 rules on a random wall."""
 import numpy as np
 import pytest
 from scipy.spatial import Delaunay
 
-from sim.grouping import bond_levels, hops_from, shape_levels
+from sim.fracture.grouping import bond_levels, hops_from, shape_levels
 
 
 def chain(n):

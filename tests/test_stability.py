@@ -17,7 +17,7 @@ TINY = SCENES / "tiny_wall.toml"
 
 def test_an_unstable_time_step_is_refused_with_the_bound():
     scene = load_scene(TINY, ["sim.dt_s=2e-4"])
-    from sim.model import build_model
+    from sim.build.model import build_model
     bound = build_model(scene, with_cells=False).stable_dt_estimate()
     with pytest.raises(SceneError, match=r"sim\.dt_s.*stability bound") as err:
         Simulation.from_scene(scene)
@@ -25,14 +25,14 @@ def test_an_unstable_time_step_is_refused_with_the_bound():
 
 
 def test_cli_refuses_an_unstable_step_with_exit_2(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "app.cli", "run", str(TINY), "--set", "sim.dt_s=2e-4", "--quiet"],
+    proc = subprocess.run([sys.executable, "-m", "app", "run", str(TINY), "--set", "sim.dt_s=2e-4", "--quiet"],
                           cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and "sim.dt_s" in proc.stderr and "stability bound" in proc.stderr
 
 
 def test_a_diverging_run_stops_with_a_diagnosis_and_keeps_its_outputs(tmp_path):
     summary = tmp_path / "s.json"
-    proc = subprocess.run([sys.executable, "-m", "app.cli", "run", str(TINY), "--frames", "20", "--quiet",
+    proc = subprocess.run([sys.executable, "-m", "app", "run", str(TINY), "--frames", "20", "--quiet",
                            "--set", "sim.dt_s=1e-3", "--set", "sim.allow_unstable_dt=true",
                            "--summary", str(summary)], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 1
@@ -44,17 +44,17 @@ def test_a_diverging_run_stops_with_a_diagnosis_and_keeps_its_outputs(tmp_path):
 def test_check_health_names_the_element():
     sim = Simulation.from_scene(load_scene(TINY))
     sim.check_health()
-    pos = sim.state.elem_pos.to_numpy()
+    pos = sim.step.state.elem_pos.to_numpy()
     pos[7] = np.nan
-    sim.state.elem_pos.from_numpy(pos)
+    sim.step.state.elem_pos.from_numpy(pos)
     with pytest.raises(SimulationDiverged, match=r"element 7 ") as err:
         sim.check_health()
     assert list(err.value.where["element"]) == [7]
     pos[7] = 0.0
-    sim.state.elem_pos.from_numpy(pos)
-    vel = sim.state.elem_vel.to_numpy()
+    sim.step.state.elem_pos.from_numpy(pos)
+    vel = sim.step.state.elem_vel.to_numpy()
     vel[3] = [0.0, 0.0, 2.0 * sim.speed_limit_m_s()]
-    sim.state.elem_vel.from_numpy(vel)
+    sim.step.state.elem_vel.from_numpy(vel)
     with pytest.raises(SimulationDiverged, match=r"element 3 moves at") as err:
         sim.check_health()
     assert sim.speed_limit_m_s() == pytest.approx(3 * 15.0 + (2 * 9.81 * 10) ** 0.5 + 1, rel=1e-3)
@@ -78,7 +78,7 @@ def test_stress_cases_stay_finite(overrides):
 
 def test_stiffness_x100_at_its_own_bound_stays_finite():
     scene = load_scene(TINY, ["material.bond_stiffness_n_m=1e8", "material.contact_stiffness_n_m=1e8"])
-    from sim.model import build_model
+    from sim.build.model import build_model
     bound = build_model(scene, with_cells=False).stable_dt_estimate()
     scene = load_scene(TINY, ["material.bond_stiffness_n_m=1e8", "material.contact_stiffness_n_m=1e8",
                               f"sim.dt_s={0.9 * bound!r}", "sim.frame_rate_hz=600"])
@@ -116,6 +116,6 @@ def test_energy_error_stays_bounded_over_a_long_run():
     for _ in range(100):  # 100 steps apart (a period is ~987): every phase is sampled
         sim.step(100)
         errors.append(abs(sim.energies()["total_j"] - e0) / e0)
-    assert sim.state.steps == 10_000
+    assert sim.step.state.steps == 10_000
     assert max(errors) < 3e-5
     assert max(errors[50:]) < 1.2 * max(errors[:50])

@@ -1,4 +1,4 @@
-"""Clipped Voronoi cells (sim/voronoi.py): volumes, exact small cases, mesh validity, input errors."""
+"""Clipped Voronoi cells (sim/build/voronoi.py): volumes, exact small cases, mesh validity, input errors."""
 from __future__ import annotations
 
 import sys
@@ -9,7 +9,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # plain `pytest` from anywhere finds sim/
 
-from sim.voronoi import VoronoiCells, clipped_voronoi_cells  # noqa: E402
+from sim.build.voronoi import VoronoiCells, clipped_voronoi_cells  # noqa: E402
 
 LO = np.array([0.0, 0.0, 0.0])
 HI = np.array([1.0, 1.0, 0.08])

@@ -3,7 +3,7 @@
 The eye sits at target + distance x (cos pitch sin yaw, sin pitch, cos pitch cos yaw): yaw 0 and
 pitch 0 look from +z towards -z (at the wall's front face), positive pitch looks down from above.
 Up is always +y, so pitch stays within +-89 degrees (the view would flip at +-90). Pure numpy;
-`camera()` gives the `app.render.Camera` to draw with.
+`camera()` gives the `app.render.scene_draw.Camera` to draw with.
 """
 from __future__ import annotations
 
@@ -45,8 +45,8 @@ class OrbitCamera:
         return self.target + self.distance_m * direction
 
     def camera(self):
-        """The current view as an `app.render.Camera`."""
-        from app.render import Camera   # app.render imports Taichi; keep this module importable without it
+        """The current view as an `app.render.scene_draw.Camera`."""
+        from app.render.scene_draw import Camera   # app.render.scene_draw imports Taichi; keep this module importable without it
         return Camera(tuple(self.position.tolist()), tuple(self.target.tolist()), (0.0, 1.0, 0.0), self.fov_deg)
 
     def orbit(self, d_yaw_deg: float, d_pitch_deg: float):

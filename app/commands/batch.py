@@ -19,10 +19,10 @@ A batch file (every key in docs/batch.md; paths are relative to the batch file):
 A run table may also give any record setting for itself, `name`, and sweep `scene`, `map`, a
 record setting or any scene key. Expanded runs are named from what they sweep (`star_n=0.001`).
 Everything is checked before anything runs, each run's scene with its overrides through
-`sim.scene_file.load_scene`; a problem raises `SceneError` naming the batch file and the dotted
+`sim.scene.file.load_scene`; a problem raises `SceneError` naming the batch file and the dotted
 key, e.g. `runs[1].sweep.fracture.n` (the command line exits 2).
 
-Each run is its own process, `python -m app.cli record ARGS...` (exactly `shatterbox record`):
+Each run is its own process, `python -m app record ARGS...` (exactly `shatterbox record`):
 Taichi is initialised once per process, and a crash then ends only its own run. Its video's last
 frame is then saved as `<run>.final.png`, for the contact sheet. `jobs` runs go at once, each
 with SHATTERBOX_CPU_THREADS (and lavapipe's LP_NUM_THREADS) = cpu_count // jobs. A failed run is
@@ -57,9 +57,9 @@ from pathlib import Path
 from typing import Optional
 
 from sim.scene import SceneError
-from sim.scene_file import load_scene, parse_override, read_toml
+from sim.scene.file import load_scene, parse_override, read_toml
 
-from .record import COLOR_MODES, output_kind, parse_size, positive_float, record_overrides, summary_path
+from app.commands.record import COLOR_MODES, output_kind, parse_size, positive_float, record_overrides, summary_path
 
 FORMATS = ("mp4", "gif", "png")
 RESERVED_NAMES = {"summary", "contact_sheet"}  # the batch's own outputs
@@ -611,7 +611,7 @@ def _start(run: BatchRun, env: dict) -> _Job:
     for stale in (run.summary, run.final_frame):  # a re-run must not report an old run's results
         stale.unlink(missing_ok=True)
     log = open(run.log, "w", encoding="utf-8")
-    command = [sys.executable, "-m", "app.cli", *run.record_argv()]
+    command = [sys.executable, "-m", "app", *run.record_argv()]
     log.write("shatterbox " + " ".join(_quote(a) for a in command[3:]) + "\n")
     log.flush()
     # a session of its own: Ctrl-C reaches the batch only, which then stops each run once
@@ -740,7 +740,7 @@ def _csv_value(value):
 
 
 def _write_contact_sheet(result: BatchResult, path: Path) -> Path:
-    from .contact_sheet import Cell, save_contact_sheet
+    from app.render.contact_sheet import Cell, save_contact_sheet
 
     runs = [r.run for r in result.results]
     varying = [name for name in dict.fromkeys(n for run in runs for n in run.params)

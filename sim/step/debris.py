@@ -35,8 +35,8 @@ import math
 import numpy as np
 import taichi as ti
 
-from .quat import quat_from_rotvec, quat_mul
-from .state import State
+from sim.step.quat import quat_from_rotvec, quat_mul
+from sim.step.state import State
 
 REST_SPEED = 0.05   # m/s: a bounce slower than this ends in lying on the floor
 FALL_LIMIT = 50.0   # m below the floor (or the wall) at which a falling piece is retired

@@ -58,7 +58,7 @@ class AppDriver:
         self.status_path = Path(workdir) / "status.json"
         self.out = Path(workdir) / "out"
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "app.cli", "app", *map(str, args), "--status-file", str(self.status_path),
+            [sys.executable, "-m", "app", "app", *map(str, args), "--status-file", str(self.status_path),
              "--out-dir", str(self.out)],
             cwd=ROOT, env=self.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         self.wait_for(lambda s: s["frame"] >= 5, timeout=startup_timeout)
@@ -92,7 +92,7 @@ class AppDriver:
     def wall_pixel(self, u: float, v: float):
         """Window pixel (x, y from the top) of the point (u, v) in [0, 1]^2 of the wall's front face,
         seen by the app's camera now (both from its status)."""
-        from .orbit import OrbitCamera
+        from app.render.orbit import OrbitCamera
         s = self.status()
         lo, hi = s["wall_box_m"]
         point = [lo[0] + u * (hi[0] - lo[0]), lo[1] + v * (hi[1] - lo[1]), hi[2]]

@@ -2,16 +2,16 @@
 
 Static per-element / per-bond data (masses, rest geometry, adjacency) is uploaded here too, so the
 kernels read everything from fields. Fields are created with the runtime's default float type,
-which `sim.runtime.init_taichi` sets from the scene's precision.
+which `sim.step.runtime.init_taichi` sets from the scene's precision.
 """
 from __future__ import annotations
 
 import numpy as np
 import taichi as ti
 
-from .model import Model, shot_arrays
+from sim.build.model import Model, shot_arrays
 
-from .bonds import CRITERIA  # noqa: F401  (re-exported: the codes of bond_broken_by)
+from sim.build.bonds import CRITERIA  # noqa: F401  (re-exported: the codes of bond_broken_by)
 
 
 # Spheres of radius r whose centres lie within 2r + skin (skin <= r) of a centre: at most
@@ -110,7 +110,7 @@ class State:
         self.gravity = ti.Vector.field(3, float, ())
         self.breaking_enabled = ti.field(ti.i32, ())
         self.drag_per_s = ti.field(float, ())    # velocity damping, used only while settling
-        # fine debris (sim/debris.py): while debris_feed_on the step kernel (a variant compiled with
+        # fine debris (sim/step/debris.py): while debris_feed_on the step kernel (a variant compiled with
         # it) records each element's peak contact spring energy, J, which the debris kernel reads
         self.debris_feed_on = False
         self.elem_contact_peak = ti.field(float, n)

@@ -1,7 +1,7 @@
 """Model: the built, static description of a scene as numpy arrays (nothing here changes in time).
 
 `build_model(scene)` packs the wall, makes the Delaunay bonds and the Voronoi cells, and computes
-masses and bond rest geometry. The Taichi-side state is made from a Model by `sim.state.State`.
+masses and bond rest geometry. The Taichi-side state is made from a Model by `sim.step.state.State`.
 Initial orientations are the identity, so body-frame rest vectors equal world vectors at build.
 """
 from __future__ import annotations
@@ -12,9 +12,9 @@ from typing import Optional
 
 import numpy as np
 
-from .bonds import bond_adjacency, delaunay_bonds
-from .packing import PackingResult, min_centre_distance, pack_box, spatial_order
-from .scene import Scene
+from sim.build.bonds import bond_adjacency, delaunay_bonds
+from sim.build.packing import PackingResult, min_centre_distance, pack_box, spatial_order
+from sim.scene.spec import Scene
 
 
 @dataclass
@@ -35,7 +35,7 @@ class Model:
     anchor_elem: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # (A,) anchored elements
     box_lo: Optional[np.ndarray] = None   # wall box, m (None for explicit elements)
     box_hi: Optional[np.ndarray] = None
-    cells: object = None           # sim.voronoi.VoronoiCells in body frames, wall scenes only
+    cells: object = None           # sim.build.voronoi.VoronoiCells in body frames, wall scenes only
     packing: Optional[PackingResult] = None
     info: dict = field(default_factory=dict)
 
@@ -121,7 +121,7 @@ def build_model(scene: Scene, with_cells: bool = True, progress=None) -> Model:
     attach = np.stack([0.5 * rest, -0.5 * rest], axis=1)
     cells = None
     if with_cells and box_lo is not None:
-        from .voronoi import clipped_voronoi_cells
+        from sim.build.voronoi import clipped_voronoi_cells
         cells = clipped_voronoi_cells(pos, box_lo, box_hi)
         if progress:
             progress("cells")

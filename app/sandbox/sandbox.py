@@ -2,7 +2,7 @@
 
 Paint which part of the wall must survive, regroup the bonds instantly (no element moves), fire
 balls at it, watch it break, record it. `Sandbox` owns one Simulation, the window, a paintable
-map (`app.painting.MapCanvas`), an orbit camera (`app.orbit.OrbitCamera`) and the recorder; its
+map (`app.sandbox.painting.MapCanvas`), an orbit camera (`app.render.orbit.OrbitCamera`) and the recorder; its
 `Controls` are plain Python values the user changes, which reach the simulation only through its
 API (regroup, fire, set_gravity, enable_debris), never as globals read by kernels.
 
@@ -10,7 +10,7 @@ The loop, once per window frame: handle input -> step the simulation for at most
 `Controls.step_budget_s` of wall time (and no faster than `speed` x real time) -> draw the wall,
 the panel and the status -> show. A recording renders, in a second hidden window at its own size,
 every completed simulated frame, so the video runs at the scene's frame rate whatever the
-window's. The panel (`app/panel.py`) offers every action; the keys are listed in `KEYS` (press H).
+window's. The panel (`app/sandbox/panel.py`) offers every action; the keys are listed in `KEYS` (press H).
 """
 from __future__ import annotations
 
@@ -100,10 +100,10 @@ class Sandbox:
     def __init__(self, scene, size=(1280, 720), record_size=(1280, 720), out_dir="recordings", paused=False,
                  status_file=None, autosave="recordings/painted_map.png", maps_dir="maps"):
         from sim.simulation import Simulation
-        from .orbit import OrbitCamera
-        from .painting import MapCanvas
-        from .render import Camera
-        from .viewers import WindowViewer
+        from app.render.orbit import OrbitCamera
+        from app.sandbox.painting import MapCanvas
+        from app.render.scene_draw import Camera
+        from app.render.viewers import WindowViewer
 
         self.scene = scene
         self.sim = Simulation.from_scene(scene, with_cells=True)
@@ -202,7 +202,7 @@ class Sandbox:
     # --- firing -----------------------------------------------------------------------------------
     def fire_at(self, pixel) -> int:
         """Shoot a ball along the camera ray through `pixel` (window pixels, y down)."""
-        from .painting import camera_ray, wall_hit
+        from app.sandbox.painting import camera_ray, wall_hit
         md, c = self.sim.model, self.controls
         cam = self.orbit.camera()
         origin, direction = camera_ray(cam, pixel, self.size)
@@ -216,7 +216,7 @@ class Sandbox:
 
     # --- the map ----------------------------------------------------------------------------------
     def paint_at(self, pixel) -> bool:
-        from .painting import wall_hit
+        from app.sandbox.painting import wall_hit
         md, c = self.sim.model, self.controls
         hit = wall_hit(self.orbit.camera(), pixel, self.size, md.box_lo, md.box_hi)
         if hit is None:
@@ -256,8 +256,8 @@ class Sandbox:
         self.autosave()
 
     def load_map(self, path):
-        from sim.brittleness import MapError, load_map
-        from .painting import MapCanvas
+        from sim.scene.brittleness import MapError, load_map
+        from app.sandbox.painting import MapCanvas
         md = self.sim.model
         wall_w, wall_h = (md.box_hi - md.box_lo)[:2]
         try:
@@ -295,8 +295,8 @@ class Sandbox:
         if self.recorder is not None:
             self.stop_recording()
             return
-        from .record import FrameWriter
-        from .viewers import OffscreenViewer
+        from app.commands.record import FrameWriter
+        from app.render.viewers import OffscreenViewer
         path = self.out_dir / f"{self.scene.name}_{time.strftime('%Y%m%d-%H%M%S')}.mp4"
         try:
             self.out_dir.mkdir(parents=True, exist_ok=True)
@@ -361,19 +361,19 @@ class Sandbox:
 
     def status(self) -> dict:
         st, sim = self.stats, self.sim
-        pos = sim.state.elem_pos.to_numpy()
-        levels = sim.state.bond_level.to_numpy()[: sim.model.n_bonds]
+        pos = sim.step.state.elem_pos.to_numpy()
+        levels = sim.step.state.bond_level.to_numpy()[: sim.build.model.n_bonds]
         return {
             "scene": self.scene.name, "frame": self.frame_count, "sim_frames": sim.frames_done,
             "sim_time_s": sim.time_s, "window_fps": st.fps, "real_time_factor": st.real_time_factor,
-            "elements": sim.model.n_elements, "bonds": sim.model.n_bonds, "bonds_broken": st.bonds_broken,
-            "fragments": st.fragments, "levels": sim.grouping.top_level, "shape_iou": st.shape_iou,
+            "elements": sim.build.model.n_elements, "bonds": sim.build.model.n_bonds, "bonds_broken": st.bonds_broken,
+            "fragments": st.fragments, "levels": sim.fracture.grouping.top_level, "shape_iou": st.shape_iou,
             "balls_fired": self.balls_fired, "regroups": self.regroups, "map_version": self.canvas.version,
             "hard_fraction": float(np.mean(self.canvas.hardness >= 0.5)),
             "positions_sha1": hashlib.sha1(np.ascontiguousarray(pos).tobytes()).hexdigest(),
             "bond_levels_sha1": hashlib.sha1(np.ascontiguousarray(levels).tobytes()).hexdigest(),
-            "wall_box_m": [list(map(float, sim.model.box_lo)), list(map(float, sim.model.box_hi))]
-            if sim.model.box_lo is not None else None,
+            "wall_box_m": [list(map(float, sim.build.model.box_lo)), list(map(float, sim.build.model.box_hi))]
+            if sim.build.model.box_lo is not None else None,
             "window_size": list(self.size),
             "camera": {"target": list(map(float, self.orbit.target)), "yaw_deg": self.orbit.yaw_deg,
                        "pitch_deg": self.orbit.pitch_deg, "distance_m": self.orbit.distance_m,
@@ -395,7 +395,7 @@ class Sandbox:
 
     # --- the loop ---------------------------------------------------------------------------------
     def run(self) -> int:
-        from . import panel
+        from app.sandbox import panel
         window = self.viewer.open()
         self.say("H: help  |  LMB: fire (F) / paint (P)  |  RMB: orbit  |  Space: pause", seconds=10)
         last = time.perf_counter()
@@ -431,8 +431,8 @@ class Sandbox:
 
 def app_command(args) -> int:
     """`shatterbox app [SCENE] [--map IMG] [--arch ...]`."""
-    from sim.scene_file import load_scene
-    from .run import apply_cli_overrides
+    from sim.scene.file import load_scene
+    from app.commands.run import apply_cli_overrides
     scene_path = args.scene or "scenes/default.toml"
     overrides = apply_cli_overrides(args)
     scene = load_scene(scene_path, overrides)

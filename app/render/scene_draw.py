@@ -12,7 +12,7 @@ is drawn without an index buffer.
 GGUI uses) that can also project points to pixels.
 
 Everything here that makes Taichi fields needs Taichi initialised first (a `Simulation` does it).
-Drawing them is `app/viewers.py`.
+Drawing them is `app/render/viewers.py`.
 """
 import colorsys
 import math
@@ -21,12 +21,12 @@ from dataclasses import dataclass
 import numpy as np
 import taichi as ti
 
-from sim.quat import quat_rotate
+from sim.step.quat import quat_rotate
 
 COLOR_MODES = ("material", "map", "fragment", "level", "strength")
 
 STONE = np.array([0.60, 0.58, 0.55], dtype=np.float32)           # material mode base colour
-FRAGMENT_MAIN = np.array([170, 165, 155], dtype=np.float32) / 255  # fragment 0 (the largest), as app/pictures.py
+FRAGMENT_MAIN = np.array([170, 165, 155], dtype=np.float32) / 255  # fragment 0 (the largest), as app/render/pictures.py
 DEBRIS_SHADE = 0.8                                               # debris: their element's colour, darker
 MAP_HARD = np.array([0.47, 0.17, 0.12], dtype=np.float32)       # map mode: hard (black in the map) brick red
 MAP_BRITTLE = np.array([0.86, 0.83, 0.74], dtype=np.float32)    # ... brittle (white) pale sand
@@ -142,7 +142,7 @@ def map_colours(bmap, points, box_lo, box_hi, threshold: float = 0.5) -> np.ndar
     """(N, 3) colours of points from a brittleness map on the wall's front face: the pixel's
     hardness blends MAP_BRITTLE into MAP_HARD, and hard pixels (>= threshold) are fully MAP_HARD,
     so the region that will stand reads at a glance; points off the face are brittle."""
-    from sim.brittleness import wall_face_uv
+    from sim.scene.brittleness import wall_face_uv
     u, v = wall_face_uv(points, box_lo, box_hi)
     h = bmap.hardness_at(u, v)
     t = np.where(h >= threshold, 1.0, 0.6 * h)[:, None]
@@ -218,20 +218,20 @@ def element_colours(sim, mode: str = "material") -> np.ndarray:
     - map: the brittleness map projected on the wall's front face at each element's initial
       position, hard (dark in the map) brick red to brittle pale sand; the hard region
       (darkness >= fracture.map_threshold) at full strength; material colours without a map;
-    - fragment: fragment id (connected components through intact bonds, `sim.fragments`) -> palette;
+    - fragment: fragment id (connected components through intact bonds, `sim.measure.fragments`) -> palette;
     - level: mean hierarchy level of the element's bonds (`state.bond_level`), stretched over the
       range of the elements' means;
     - strength: mean log10 p_i of the element's bonds (`state.bond_strength`), between the weakest
       and strongest of p_H, p_0 and the current strengths.
     Reads the current bond table from the Taichi state (a few small copies)."""
-    md, st = sim.model, sim.state
+    md, st = sim.build.model, sim.step.state
     n, m = md.n_elements, md.n_bonds
     if mode == "material" or (mode == "map" and (getattr(sim, "map", None) is None or md.box_lo is None)):
         return material_colours(n)
     if mode == "map":
         return map_colours(sim.map, sim.initial_pos, md.box_lo, md.box_hi, sim.scene.fracture.map_threshold)
     if mode == "fragment":
-        from sim.fragments import fragment_ids
+        from sim.measure.fragments import fragment_ids
         intact = st.bond_intact.to_numpy()[:m].astype(bool) if m else np.zeros(0, bool)
         return fragment_colours(fragment_ids(n, md.bond_pairs, intact))
     if mode == "level":
@@ -379,7 +379,7 @@ def quat_to_matrix(q) -> np.ndarray:
 
 @ti.data_oriented
 class DebrisMesh:
-    """Fine debris (`sim.debris.Debris`) as one flat-shaded triangle buffer: each piece is a copy of
+    """Fine debris (`sim.step.debris.Debris`) as one flat-shaded triangle buffer: each piece is a copy of
     its element's cell from `cells` (a CellMesh), scaled by the piece's size and moved with it,
     in the element's colour darkened by `DEBRIS_SHADE` (fresh fracture surfaces).
 

@@ -1,7 +1,7 @@
 """Painting brittleness maps onto the wall: picking rays, wall hits and a paintable map canvas.
 
 Pure numpy (and Pillow for saving), so the interactive app can test its painting without Taichi
-or a window. Conventions follow `sim.brittleness`: hardness 1 = hard = black, row 0 = the image
+or a window. Conventions follow `sim.scene.brittleness`: hardness 1 = hard = black, row 0 = the image
 top, and face coordinates u (left -> right) and v (bottom -> top) of the wall's front face, the
 plane z = box_hi[2] facing +z.
 
@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from PIL import Image
 
-from sim.brittleness import BrittlenessMap
+from sim.scene.brittleness import BrittlenessMap
 
 
 # --- picking ----------------------------------------------------------------------------------
@@ -36,7 +36,7 @@ def camera_ray(camera, pixel, size) -> tuple[np.ndarray, np.ndarray]:
 @dataclass(frozen=True, eq=False)
 class WallHit:
     point: np.ndarray   # (3,) world point on the front face, m
-    u: float            # face coordinates, as sim.brittleness.wall_face_uv
+    u: float            # face coordinates, as sim.scene.brittleness.wall_face_uv
     v: float
 
 
@@ -187,7 +187,7 @@ class MapCanvas:
         return BrittlenessMap(hardness=hardness, source=str(source))
 
     def save_png(self, path):
-        """Write the map as an 8-bit grey PNG (black = hard) that `sim.brittleness.load_map` reads
+        """Write the map as an 8-bit grey PNG (black = hard) that `sim.scene.brittleness.load_map` reads
         back to within 1/255. The file is written to a temporary file beside it and moved into
         place, so a crash never leaves a half-written PNG. Raises OSError naming the path."""
         path = os.fspath(path)

@@ -15,7 +15,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-from .scene import SECTIONS, Scene, SceneError, Shot, check_value, validate_scene
+from sim.scene.spec import SECTIONS, Scene, SceneError, Shot, check_value, validate_scene
 
 TOP_LEVEL = {"name"}
 
@@ -108,8 +108,8 @@ def load_scene(path, overrides: list[str] | None = None) -> Scene:
     data = apply_overrides(read_toml(path), overrides or [])
     scene = scene_from_dict(data, source)
     if scene.fracture.map:  # a bad map is a bad scene: report it now, naming the key
-        from .brittleness import MapError
-        from .fracture import load_scene_map
+        from sim.scene.brittleness import MapError
+        from sim.fracture.strengths import load_scene_map
         try:
             load_scene_map(scene.fracture, Path(scene.source_dir))
         except MapError as exc:

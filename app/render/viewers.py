@@ -10,7 +10,7 @@ A viewer is driven as
 
 `NullViewer` draws nothing (headless runs, benchmarks). `OffscreenViewer` renders with Taichi GGUI
 into a hidden window (`show_window=False`) and reads the image back: elements as their Voronoi
-cells (`app.render.CellMesh`; the model must be built with `with_cells=True`, else elements are
+cells (`app.render.scene_draw.CellMesh`; the model must be built with `with_cells=True`, else elements are
 drawn as spheres), balls as shaded spheres, the floor as a large quad. GGUI renders through Vulkan
 whatever Taichi backend the simulation runs on (Taichi 1.7: arch=cpu and arch=vulkan both work,
 on Debian's software Vulkan, lavapipe, too); without a Vulkan driver opening the viewer raises
@@ -25,7 +25,7 @@ from typing import Optional, Protocol
 
 import numpy as np
 
-from .render import COLOR_MODES, Camera, CellMesh, DebrisMesh, cell_shade, element_colours
+from app.render.scene_draw import COLOR_MODES, Camera, CellMesh, DebrisMesh, cell_shade, element_colours
 
 BACKGROUND = (0.11, 0.12, 0.14)
 FLOOR_COLOUR = (0.32, 0.31, 0.29)
@@ -128,7 +128,7 @@ class OffscreenViewer:
     # --- setup --------------------------------------------------------------------------------
     def _open(self):
         ti = _ti()
-        from sim.runtime import current_arch
+        from sim.step.runtime import current_arch
         if current_arch() is None:
             raise RuntimeError("Taichi is not initialised: make the Simulation before drawing it")
         try:
@@ -142,7 +142,7 @@ class OffscreenViewer:
     def _bind(self, sim):
         """Allocate the render buffers of a model (once per model)."""
         ti = _ti()
-        md = sim.model
+        md = sim.build.model
         self._model = md
         self._colour_key = None
         self._debris_mesh = None
@@ -153,7 +153,7 @@ class OffscreenViewer:
         self._warmups = WARMUP_RENDERS
         self._no_debris = ti.Vector.field(3, ti.f32, 3)
         self._no_debris.from_numpy(np.array([[0.0, -1e3, 0.0]] * 3, np.float32))
-        nb = sim.state.n_balls
+        nb = sim.step.state.n_balls
         self._ball_centres = ti.Vector.field(3, ti.f32, nb)
         self._ball_radii = ti.field(ti.f32, nb)
         self._floor = None
@@ -176,10 +176,10 @@ class OffscreenViewer:
     def draw(self, sim) -> None:
         if self._window is None:
             self._open()
-        if self._model is not sim.model:
+        if self._model is not sim.build.model:
             self._bind(sim)
         t0 = time.perf_counter()
-        st = sim.state
+        st = sim.step.state
         key = self.color_mode if self.color_mode == "material" else None  # material colours never change
         colours = None
         if key is None or key != self._colour_key:
@@ -227,7 +227,7 @@ class OffscreenViewer:
         if self.cells is not None:
             scene.mesh(self.cells.vertices, normals=self.cells.normals, per_vertex_color=self.cells.corner_colours)
         else:
-            scene.particles(self._elem_centres, radius=float(sim.model.elem_radius), per_vertex_color=self._elem_colours)
+            scene.particles(self._elem_centres, radius=float(sim.build.model.elem_radius), per_vertex_color=self._elem_colours)
         if self._floor is not None:
             scene.mesh(self._floor, normals=self._floor_normals, color=FLOOR_COLOUR)
         if self.cells is not None:

@@ -8,9 +8,9 @@ from __future__ import annotations
 import sys
 import time
 
-from sim.io import TrajectoryRecorder, save_state, save_summary, summary_json
+from sim.measure.io import TrajectoryRecorder, save_state, save_summary, summary_json
 from sim.scene import SceneError
-from sim.scene_file import load_scene
+from sim.scene.file import load_scene
 
 
 def apply_cli_overrides(args) -> list[str]:
@@ -30,7 +30,7 @@ def apply_cli_overrides(args) -> list[str]:
 def build_simulation(scene, with_cells: bool = False):
     """Build the model and its Simulation (warning on stderr about elements that did not fit):
     (model, sim, build seconds). Shared by run and record."""
-    from sim.model import build_model
+    from sim.build.model import build_model
     from sim.simulation import Simulation
 
     t0 = time.perf_counter()
@@ -52,7 +52,7 @@ def run_scene(args) -> int:
     model, sim, build_s = build_simulation(scene, with_cells=False)
     recorder = TrajectoryRecorder() if args.trajectory else None
     if recorder is not None:
-        recorder.add(sim.state.to_numpy())
+        recorder.add(sim.step.state.to_numpy())
     completed, code = False, 0
     bar = tqdm(total=frames, unit="frame", disable=args.quiet or None, file=sys.stderr,
                desc=f"{scene.name} ({model.n_elements} elements, {sim.arch})")
@@ -61,7 +61,7 @@ def run_scene(args) -> int:
             sim.step_frame()
             sim.check_health()
             if recorder is not None:
-                recorder.add(sim.state.to_numpy())
+                recorder.add(sim.step.state.to_numpy())
             bar.update(1)
         completed = True
     except KeyboardInterrupt:

@@ -1,6 +1,6 @@
 """The sandbox's input handling and GUI panel (GGUI's immediate-mode widgets).
 
-`handle_input` turns window events into `Sandbox` actions (the keys of `app.sandbox.KEYS`);
+`handle_input` turns window events into `Sandbox` actions (the keys of `app.sandbox.sandbox.KEYS`);
 `draw` lays out the panel on the left (status, then every action as a button, checkbox or
 slider) and the help overlay. Mouse events over the panel belong to the panel, not the wall.
 """
@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import taichi as ti
 
-from .render import COLOR_MODES
+from app.render.scene_draw import COLOR_MODES
 
 ORBIT_DEG_PER_WIDTH = 180.0   # a drag across the whole window turns the view by this
 KEY_ORBIT_DEG = 5.0
@@ -21,7 +21,7 @@ def _pixel(box, window):
 
 
 def _over_panel(box, cursor) -> bool:
-    from .sandbox import PANEL
+    from app.sandbox.sandbox import PANEL
     x, y = cursor
     px, py, pw, ph = PANEL
     return px <= x <= px + pw and py <= 1.0 - y <= py + ph
@@ -122,13 +122,13 @@ def set_debris(box, on: bool):
 
 # --- drawing ------------------------------------------------------------------------------------
 def draw(box, gui):
-    from .sandbox import KEYS, PANEL
+    from app.sandbox.sandbox import KEYS, PANEL
     import time
     c, st, sim = box.controls, box.stats, box.sim
     with gui.sub_window("Shatterbox", *PANEL) as w:
         w.text(f"t = {sim.time_s:.3f} s   {st.fps:.0f} fps   x{st.real_time_factor:.3f} real time")
-        w.text(f"{sim.model.n_elements} elements, {sim.model.n_bonds} bonds")
-        w.text(f"bonds broken {st.bonds_broken}   fragments {st.fragments}   H = {sim.grouping.top_level}")
+        w.text(f"{sim.build.model.n_elements} elements, {sim.build.model.n_bonds} bonds")
+        w.text(f"bonds broken {st.bonds_broken}   fragments {st.fragments}   H = {sim.fracture.grouping.top_level}")
         iou = "-" if st.shape_iou is None else f"{st.shape_iou:.3f}"
         rec = f"   REC {box.recorder[0].count} frames" if box.recorder is not None else ""
         w.text(f"shape IoU {iou}{rec}")

@@ -15,14 +15,14 @@ Material constants are compile-time constants of the kernel; values users change
 
 import taichi as ti
 
-from .forces import bend_exceeds, bond_state, contact_energy, floor_contact, hash_cell, same_cell, sphere_contact
-from .quat import quat_from_rotvec, quat_mul
-from .state import State
+from sim.step.forces import bend_exceeds, bond_state, contact_energy, floor_contact, hash_cell, same_cell, sphere_contact
+from sim.step.quat import quat_from_rotvec, quat_mul
+from sim.step.state import State
 
 
 def uses_serial_loop(scene, n_elements: int) -> bool:
     """Whether steps run serially, a frame per launch (see SimSpec.step_loop)."""
-    from .runtime import current_arch
+    from sim.step.runtime import current_arch
     loop = scene.sim.step_loop
     if loop == "auto":
         return current_arch() in ("x64", "arm64") and n_elements <= scene.sim.serial_max_elements

@@ -2,9 +2,9 @@
 
 Strategies (METHOD.md sections 3-5, and the paper's two baselines):
 - `hierarchical`: bonds grouped into levels, p_i = p0 + (pH - p0) (h_i / H)^n (eq. 1). Under a
-  map, `fracture.grouping` picks the rule: `shape` (sim.grouping.shape_levels: the shape at level
+  map, `fracture.grouping` picks the rule: `shape` (sim.fracture.grouping.shape_levels: the shape at level
   0, its outline and the cracks between brittle pieces at the top level; anchors of brittle
-  elements as weak as that top level) or `literal` (sim.grouping.bond_levels with the map's hard
+  elements as weak as that top level) or `literal` (sim.fracture.grouping.bond_levels with the map's hard
   bonds as level 0, the paper's text);
 - `uniform`: every bond the same strength (`uniform_strength`; 0 = auto: the mean p_i the
   hierarchical grouping gives, or p0 without a map) — figure 7(b);
@@ -24,7 +24,7 @@ from typing import Optional
 
 import numpy as np
 
-from .grouping import bond_levels, shape_levels, strength_from_levels
+from sim.fracture.grouping import bond_levels, shape_levels, strength_from_levels
 
 
 @dataclass
@@ -64,7 +64,7 @@ class FractureControl:
         new map object can never be mistaken for a freed one."""
         c = self._cached
         if c is None or c[0] is not bmap or c[1] != threshold or c[2] != rule:
-            from .brittleness import hard_bonds, wall_face_uv
+            from sim.scene.brittleness import hard_bonds, wall_face_uv
             md = self.model
             hard = hard_elements = None
             if bmap is not None and md.box_lo is not None:
@@ -113,7 +113,7 @@ class FractureControl:
 
 def load_scene_map(spec, scene_dir: Optional[Path] = None):
     """The scene's brittleness map, or None. A relative path is taken from the scene file's folder."""
-    from .brittleness import load_map
+    from sim.scene.brittleness import load_map
     if not spec.map:
         return None
     path = Path(spec.map)

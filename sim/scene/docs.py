@@ -1,12 +1,12 @@
 """Generates the key reference of docs/scenes.md from the scene dataclasses' metadata.
 
-    python -m sim.scene_docs > docs/scenes.md      (tests check the file is up to date)
+    python -m sim.scene.docs > docs/scenes.md      (tests check the file is up to date)
 """
 from __future__ import annotations
 
 import dataclasses
 
-from .scene import SECTIONS, Shot
+from sim.scene.spec import SECTIONS, Shot
 
 INTRO = """# Scene files
 

@@ -7,7 +7,7 @@ import math
 
 import taichi as ti
 
-from .quat import angle_between, quat_conj, quat_mul, quat_rotate, quat_rotate_inv, twist_angle
+from sim.step.quat import angle_between, quat_conj, quat_mul, quat_rotate, quat_rotate_inv, twist_angle
 
 
 @ti.func

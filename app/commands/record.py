@@ -3,7 +3,7 @@
 One video frame per simulated frame: `--fps F` sets both the video frame rate and the simulated
 time per frame (it overrides `sim.frame_rate_hz`), so the video plays in real time at exactly F
 frames/s however slow rendering is. The model is built with Voronoi cells and drawn by
-`app.viewers.OffscreenViewer` (GGUI, hidden window; software Vulkan works).
+`app.render.viewers.OffscreenViewer` (GGUI, hidden window; software Vulkan works).
 
 The output kind follows `--out`: `.mp4` (H.264 through imageio-ffmpeg; width and height must be
 even), `.gif` (Pillow; identical consecutive frames are merged into one longer frame by the GIF
@@ -24,13 +24,13 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.io import save_summary
+from sim.measure.io import save_summary
 from sim.scene import SceneError
-from sim.scene_file import load_scene
+from sim.scene.file import load_scene
 
-from .run import apply_cli_overrides, build_simulation
+from app.commands.run import apply_cli_overrides, build_simulation
 
-# kept here (not imported from app.render) so the command line can be built without importing Taichi
+# kept here (not imported from app.render.scene_draw) so the command line can be built without importing Taichi
 COLOR_MODES = ("material", "map", "fragment", "level", "strength")
 VIDEO_KINDS = {".mp4": "mp4", ".gif": "gif"}
 MP4_QUALITY = 8  # imageio's 0..10 scale (10: best)
@@ -150,7 +150,7 @@ class FrameWriter:
 
     def append(self, image: np.ndarray):
         if self.kind == "png":
-            from .viewers import save_png
+            from app.render.viewers import save_png
             save_png(image, self.path / f"frame_{self.count:05d}.png")
         else:
             self._writer.append_data(image)
@@ -170,11 +170,11 @@ def _camera_summary(camera):
 
 
 def record_scene(args, on_frame=None, viewer=None) -> int:
-    """Run the `record` command for parsed arguments (see app/cli.py); returns the exit code.
+    """Run the `record` command for parsed arguments (see app/commands/cli.py); returns the exit code.
 
     on_frame(count, image): called after each frame is written (count = frames written so far); an
     exception it raises (KeyboardInterrupt included) interrupts the recording like Ctrl-C or a
-    render error would. viewer: an object with the `app.viewers` Viewer interface to draw with
+    render error would. viewer: an object with the `app.render.viewers` Viewer interface to draw with
     instead of a new `OffscreenViewer` (it is closed at the end).
     """
     from tqdm import tqdm
@@ -197,7 +197,7 @@ def record_scene(args, on_frame=None, viewer=None) -> int:
 
     model, sim, build_s = build_simulation(scene, with_cells=True)
     if viewer is None:
-        from .viewers import OffscreenViewer
+        from app.render.viewers import OffscreenViewer
         viewer = OffscreenViewer(size=size, color_mode=args.color_mode)
     writer = None
     render_s = encode_s = 0.0

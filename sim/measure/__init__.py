@@ -1,0 +1,2 @@
+"""Looking at a run without changing it: fragments, energies, shape metrics, and writing the
+summary, state and trajectory files."""

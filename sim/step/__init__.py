@@ -1,0 +1,2 @@
+"""Stepping in Taichi: the State fields, the Control a user changes while it runs, the Solver's
+kernels (forces, integration, breaking), settling, fine debris and the backend choice."""

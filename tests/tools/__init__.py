@@ -1,0 +1,1 @@
+"""Test tooling: driving the real app window on a virtual X display."""
