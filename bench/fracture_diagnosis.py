@@ -49,13 +49,13 @@ def run_one(job):
     from sim import Simulation, load_scene
     scene = load_scene(SCENE, overrides + [f"sim.seed={seed}", "debris.enabled=false"])
     sim = Simulation.from_scene(scene, arch="cpu")
-    g, md = sim.fracture.grouping, sim.build.model
+    g, md = sim.grouping, sim.model
     hard = g.hard_elements
     upper = hard & (sim.initial_pos[:, 1] > 0.5)
     sway_t, sway_z = [], []
     for _ in range(scene.sim.frames):
         sim.step_frame()
-        pos = sim.step.state.elem_pos.to_numpy()
+        pos = sim.state.elem_pos.to_numpy()
         sway_t.append(sim.time_s)
         sway_z.append(float((pos[upper, 2] - sim.initial_pos[upper, 2]).mean()))
     snap = sim.snapshot()

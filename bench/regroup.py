@@ -23,7 +23,7 @@ from sim.scene.brittleness import load_map  # noqa: E402
 
 def time_regroups(sim, maps, repeats=5):
     """Median seconds of: a map change (levels + strengths), and a p0/pH/n change (strengths only)."""
-    pos = sim.step.state.elem_pos.to_numpy()
+    pos = sim.state.elem_pos.to_numpy()
     map_times, param_times = [], []
     for r in range(repeats):
         bmap = maps[r % len(maps)]
@@ -34,7 +34,7 @@ def time_regroups(sim, maps, repeats=5):
         t0 = time.perf_counter()
         sim.regroup(n=30.0 if r % 2 else 0.001)
         param_times.append(time.perf_counter() - t0)
-    moved = float(np.abs(sim.step.state.elem_pos.to_numpy() - pos).max())
+    moved = float(np.abs(sim.state.elem_pos.to_numpy() - pos).max())
     return float(np.median(map_times)), float(np.median(param_times)), moved
 
 
@@ -53,8 +53,8 @@ def main():
         build = time.perf_counter() - t0
         sim.step(2)
         t_map, t_param, moved = time_regroups(sim, maps)
-        rows.append({"wall": label, "elements": sim.build.model.n_elements, "bonds": sim.build.model.n_bonds,
-                     "levels_H": sim.fracture.grouping.top_level, "regroup_map_s": t_map, "regroup_params_s": t_param,
+        rows.append({"wall": label, "elements": sim.model.n_elements, "bonds": sim.model.n_bonds,
+                     "levels_H": sim.grouping.top_level, "regroup_map_s": t_map, "regroup_params_s": t_param,
                      "max_element_motion_m": moved, "build_s": build})
         print(rows[-1], flush=True)
     result = {"machine": f"{platform.processor() or platform.machine()}, {__import__('os').cpu_count()} cores",

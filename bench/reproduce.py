@@ -66,7 +66,7 @@ def run_one(job):
         sim.step_frame()
     snap = sim.snapshot()
     s = sim.summary(snap)
-    md, g = sim.build.model, sim.fracture.grouping
+    md, g = sim.model, sim.grouping
     kept = np.linalg.norm(snap["elem_pos"] - sim.initial_pos, axis=1) < 2 * md.elem_radius
     arms = arm_elements(md, g.hard_elements) if Path(scene_path) == SCENE else np.zeros(md.n_elements, bool)
     name = f"repro_{label.replace(' ', '_').replace(',', '').replace('=', '')}_seed{seed}.png"
@@ -104,11 +104,11 @@ def step_time_and_motion(seed: int, steps: int = 400, rounds: int = 3):
     for _ in range(rounds):
         for label, change in settings:
             sim.reset()  # the same intact, settled wall for every setting
-            before = sim.step.state.to_numpy()
+            before = sim.state.to_numpy()
             t0 = time.perf_counter()
             sim.regroup(**change)
             regroup_s = time.perf_counter() - t0
-            after = sim.step.state.to_numpy()
+            after = sim.state.to_numpy()
             moved = float(max(np.abs(after[k] - before[k]).max() for k in ("elem_pos", "elem_vel", "elem_quat")))
             sim.step(20)  # warm
             t0 = time.perf_counter()

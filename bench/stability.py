@@ -109,14 +109,14 @@ def closed_system_drift(steps):
                  "sim.gravity_m_s2=[0, 0, 0]", "shots[0].time_s=1e9", "sim.precision=\"f64\""]
     sim = Simulation.from_scene(load_scene(TINY, overrides))
     rng = np.random.default_rng(1)
-    sim.step.state.elem_vel.from_numpy(rng.normal(0.0, 0.01, (sim.build.model.n_elements, 3)))
-    sim.step.solver.invalidate()
+    sim.state.elem_vel.from_numpy(rng.normal(0.0, 0.01, (sim.model.n_elements, 3)))
+    sim.solver.invalidate()
     e0 = sim.energies()["total_j"]
     worst, chunk = 0.0, max(1, steps // 200)
     for _ in range(steps // chunk):
         sim.step(chunk)
         worst = max(worst, abs(sim.energies()["total_j"] - e0) / e0)
-    return {"steps": sim.step.state.steps, "dt_s": sim.dt, "worst_relative_energy_error": worst,
+    return {"steps": sim.state.steps, "dt_s": sim.dt, "worst_relative_energy_error": worst,
             "bonds_broken": sim.summary()["bonds_broken"]}
 
 

@@ -238,10 +238,10 @@ def _summary(sim) -> dict:
     except ValueError:
         nan = float("nan")
         return {"bonds_broken": -1, "anchors_broken": -1, "settle_time_s": sim.settle_time_s,
-                "elements": sim.build.model.n_elements, "bonds": sim.build.model.n_bonds, "largest_fragment_fraction": nan,
+                "elements": sim.model.n_elements, "bonds": sim.model.n_bonds, "largest_fragment_fraction": nan,
                 "shape_iou": nan, "fragment_count": -1, "fragment_masses_kg": [], "fragments": [],
                 "rosin_rammler_d63_m": nan, "rosin_rammler_k": nan,
-                "stable_dt_estimate_s": sim.build.model.stable_dt_estimate()}
+                "stable_dt_estimate_s": sim.model.stable_dt_estimate()}
 
 
 def _failed(status: str, scene) -> dict:
@@ -265,7 +265,7 @@ def run_elastic(setting: Setting, seconds: float, bar=None) -> dict:
         e0["j"] = sim.energies()["total_j"] + ball_ke + ball_pe
 
     def record(sim):
-        snap = sim.step.state.to_numpy()
+        snap = sim.state.to_numpy()
         pos.append(snap["elem_pos"].astype(np.float64))
         energy.append(sim.energies(snap)["total_j"])
 
@@ -276,9 +276,9 @@ def run_elastic(setting: Setting, seconds: float, bar=None) -> dict:
     return {"status": status, "frames": len(pos), "wall_s": stepping_time(times, scene.wall.settle_s <= 0),
             "first_frame_s": times[0], "median_frame_s": float(np.median(times)),
             "pos": np.array(pos), "energy": np.array(energy), "e0_j": e0["j"], "ball_kinetic_j": ball_ke,
-            "radius_m": float(sim.build.model.elem_radius), "elements": sim.build.model.n_elements, "bonds": sim.build.model.n_bonds,
+            "radius_m": float(sim.model.elem_radius), "elements": sim.model.n_elements, "bonds": sim.model.n_bonds,
             "bonds_broken": s["bonds_broken"], "anchors_broken": s["anchors_broken"],
-            "stable_dt_estimate_s": sim.build.model.stable_dt_estimate()}
+            "stable_dt_estimate_s": sim.model.stable_dt_estimate()}
 
 
 def run_fracture(setting: Setting, seconds: float, seed: int, extra: list, bar=None) -> dict:

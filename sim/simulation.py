@@ -20,7 +20,8 @@ import numpy as np
 from sim.measure.fragments import fragment_ids, fragment_table
 from sim.build.model import Model, build_model
 
-from sim.fracture.strengths import FractureControl, Grouping, load_scene_map
+from sim.fracture.strengths import FractureControl, Grouping
+from sim.scene.brittleness import load_scene_map
 from sim.measure.metrics import fragment_statistics, shape_iou, shape_statistics, standing_fragment_iou
 from sim.scene.spec import FractureSpec, Scene, SceneError, check_value
 

@@ -29,7 +29,7 @@ def break_pair(arch, threshold_j, overrides=()):
         f"debris.energy_threshold_j={threshold_j!r}", "debris.pieces_per_event=5", *overrides])
     for _ in range(60):
         sim.step_frame()
-    snap = sim.step.state.to_numpy()
+    snap = sim.state.to_numpy()
     assert not snap["bond_intact"][0]
     return sim, float(snap["bond_break_energy"][0])
 
@@ -51,7 +51,7 @@ def test_shedding_starts_at_the_threshold(arch, factor, pieces):
     sim, _ = break_pair(arch, factor * share)
     s = sim.summary()
     assert s["debris_shed"] == pieces and s["debris_events"] == pieces // 5
-    d = sim.step.debris.to_numpy()
+    d = sim.debris.to_numpy()
     assert sorted(set(d["owner"].tolist())) == ([0, 1] if pieces else [])
 
 
@@ -68,7 +68,7 @@ def test_sizes_follow_rosin_rammler():
                               "debris.size_energy_exponent=0.0", f"debris.rosin_rammler_shape={shape}",
                               f"debris.characteristic_size_fraction={frac}", "debris.min_size_fraction=0.001",
                               "debris.max_pieces=20000"], frames=12)
-    sizes = sim.step.debris.to_numpy()["scale"]  # size / element diameter
+    sizes = sim.debris.to_numpy()["scale"]  # size / element diameter
     assert len(sizes) > 1500
     for d in (0.5 * frac, frac, 2.0 * frac):  # the empirical CDF against P(size < d)
         assert np.mean(sizes < d) == pytest.approx(rosin_rammler_cdf(d, frac, shape), abs=0.04)
@@ -116,13 +116,13 @@ def falling(arch):
 def test_debris_fly_ballistically(arch):
     sim = falling(arch)
     x0, v0 = np.array([0.0, 1.8, 0.0]), np.array([0.4, 1.5, -0.3])
-    slot = sim.step.debris.spawn(x0, v0, scale=0.2)
+    slot = sim.debris.spawn(x0, v0, scale=0.2)
     for _ in range(20):  # 0.2 s: still well above the floor
         sim.step_frame()
     t = sim.time_s
     expected = x0 + v0 * t + 0.5 * np.array([0.0, -G, 0.0]) * t * t
-    np.testing.assert_allclose(sim.step.debris.pos.to_numpy()[slot], expected, atol=tol(arch, 1e-9, 2e-5))
-    np.testing.assert_allclose(sim.step.debris.vel.to_numpy()[slot], v0 + np.array([0, -G, 0]) * t,
+    np.testing.assert_allclose(sim.debris.pos.to_numpy()[slot], expected, atol=tol(arch, 1e-9, 2e-5))
+    np.testing.assert_allclose(sim.debris.vel.to_numpy()[slot], v0 + np.array([0, -G, 0]) * t,
                                atol=tol(arch, 1e-9, 2e-5))
 
 
@@ -130,22 +130,22 @@ def test_debris_fly_ballistically(arch):
 def test_debris_bounce_then_rest_on_the_floor(arch):
     sim = falling(arch)
     floor, scale, e = 0.5, 0.2, 0.5
-    rc = CONTACT_RADIUS * sim.build.model.elem_radius * scale  # the piece's floor contact radius
+    rc = CONTACT_RADIUS * sim.model.elem_radius * scale  # the piece's floor contact radius
     h0 = 0.8
-    slot = sim.step.debris.spawn([0.0, floor + rc + h0, 0.0], [0.3, 0.0, 0.0], scale=scale)
+    slot = sim.debris.spawn([0.0, floor + rc + h0, 0.0], [0.3, 0.0, 0.0], scale=scale)
     heights = []
     for _ in range(300):
         sim.step_frame()
-        heights.append(sim.step.debris.pos.to_numpy()[slot][1] - floor - rc)
+        heights.append(sim.debris.pos.to_numpy()[slot][1] - floor - rc)
     heights = np.array(heights)
     # apex after the first bounce: restitution e on the speed gives e^2 on the height
     first = np.argmax(heights[1:] - heights[:-1] > 0)  # frames until it goes up again
     apex = heights[first:].max()
     assert apex == pytest.approx(e * e * h0, rel=0.03)
     # after 3 s it lies on the floor, at rest
-    assert sim.step.debris.resting.to_numpy()[slot] == 1
+    assert sim.debris.resting.to_numpy()[slot] == 1
     assert heights[-1] == pytest.approx(0.0, abs=1e-6)
-    assert np.abs(sim.step.debris.vel.to_numpy()[slot]).max() == 0.0
+    assert np.abs(sim.debris.vel.to_numpy()[slot]).max() == 0.0
 
 
 # --- cost when off ------------------------------------------------------------------------------
@@ -169,7 +169,7 @@ for on in ("false", "true"):
     for task, stat in prof._statistical_results.items():  # one record per offloaded task
         kernel = task.split("_c")[0]
         launches[kernel] = max(launches.get(kernel, 0), stat.counter)
-    out[on] = {"launches": launches, "steps": sim.step.state.steps}
+    out[on] = {"launches": launches, "steps": sim.state.steps}
 print(json.dumps(out))
 """
 

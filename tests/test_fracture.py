@@ -18,13 +18,13 @@ def sim():
 
 
 def test_map_scene_groups_hard_bonds_at_level_zero(sim):
-    g = sim.fracture.grouping
+    g = sim.grouping
     assert g.strategy == "hierarchical"
     assert g.hard_bonds.any() and (~g.hard_bonds).any()
     assert np.all(g.levels[g.hard_bonds] == 0) and np.all(g.levels[~g.hard_bonds] >= 1)
     f = sim.scene.fracture
     np.testing.assert_allclose(g.strength, strength_from_levels(g.levels, f.p0, f.pH, f.n))
-    fields = sim.step.state.to_numpy()
+    fields = sim.state.to_numpy()
     np.testing.assert_array_equal(fields["bond_level"], g.levels)
     np.testing.assert_allclose(fields["bond_strength"], g.strength, rtol=1e-6)
     # hard elements are the ones whose centre is on black pixels of the silhouette
@@ -34,26 +34,26 @@ def test_map_scene_groups_hard_bonds_at_level_zero(sim):
 
 def test_regroup_changes_strengths_without_moving_anything(sim):
     sim.step(20)
-    before = sim.step.state.to_numpy()
+    before = sim.state.to_numpy()
     for n, weak_fraction in ((30.0, (0.0, 0.05)), (0.001, (0.5, 1.0))):
         sim.regroup(n=n, grouping="literal")
-        mid = sim.step.state.to_numpy()
+        mid = sim.state.to_numpy()
         for key in ("elem_pos", "elem_vel", "elem_quat", "elem_omega", "bond_intact"):
             np.testing.assert_array_equal(before[key], mid[key], err_msg=key)
         assert mid["time_s"] == before["time_s"]
-        g = sim.fracture.grouping
+        g = sim.grouping
         np.testing.assert_allclose(mid["bond_strength"], strength_from_levels(g.levels, 1.0, 0.001, n), rtol=1e-6)
         # n = 30: only the top levels are weak; n = 0.001: everything above level 0 is
         assert weak_fraction[0] <= (mid["bond_strength"] < 0.01).mean() <= weak_fraction[1]
     sim.regroup(load_map(ROOT / "maps" / "upper_half_brittle.png"), n=30.0)
-    after = sim.step.state.to_numpy()
+    after = sim.state.to_numpy()
     np.testing.assert_array_equal(before["elem_pos"], after["elem_pos"])
     from sim.fracture.grouping import bond_levels
-    md = sim.build.model
-    np.testing.assert_array_equal(sim.fracture.grouping.levels, bond_levels(md.bond_pairs, md.bond_rest_length,
-                                                                    md.n_elements, sim.fracture.grouping.hard_bonds))
-    y = sim.build.model.elem_pos0[:, 1]
-    assert sim.fracture.grouping.hard_elements[y < 0.49].all() and not sim.fracture.grouping.hard_elements[y > 0.51].any()
+    md = sim.model
+    np.testing.assert_array_equal(sim.grouping.levels, bond_levels(md.bond_pairs, md.bond_rest_length,
+                                                                    md.n_elements, sim.grouping.hard_bonds))
+    y = sim.model.elem_pos0[:, 1]
+    assert sim.grouping.hard_elements[y < 0.49].all() and not sim.grouping.hard_elements[y > 0.51].any()
     sim.step(5)  # still steps after a regroup
     assert sim.time_s > before["time_s"]
 
@@ -62,7 +62,7 @@ def test_shape_grouping_in_a_simulation_and_anchors_that_follow_the_map(sim):
     """The default rule under a map: shape bonds level 0, outline at the top level, brittle anchors
     as weak as that level; the literal rule leaves every anchor at full strength."""
     from sim.fracture.grouping import shape_levels
-    md = sim.build.model
+    md = sim.model
     g = sim.regroup(load_map(ROOT / "maps" / "silhouette.png"), grouping="shape", n=30.0)
     f = sim.scene.fracture
     hard = g.hard_elements
@@ -72,13 +72,13 @@ def test_shape_grouping_in_a_simulation_and_anchors_that_follow_the_map(sim):
     np.testing.assert_array_equal(g.hard_bonds, ends.all(axis=1))
     assert g.top_level == f.piece_level + 1
     assert np.all(g.levels[ends[:, 0] != ends[:, 1]] == g.top_level)
-    anchors = sim.step.state.elem_anchor_strength.to_numpy()
+    anchors = sim.state.elem_anchor_strength.to_numpy()
     np.testing.assert_allclose(anchors, np.where(hard, f.p0, f.pH), rtol=1e-6)
     sim.regroup(grouping="literal")
-    np.testing.assert_array_equal(sim.step.state.elem_anchor_strength.to_numpy(), 1.0)
+    np.testing.assert_array_equal(sim.state.elem_anchor_strength.to_numpy(), 1.0)
     sim.regroup(grouping="shape")
     sim.reset()  # a reset keeps the anchors' strengths with the bonds'
-    np.testing.assert_allclose(sim.step.state.elem_anchor_strength.to_numpy(), np.where(hard, f.p0, f.pH), rtol=1e-6)
+    np.testing.assert_allclose(sim.state.elem_anchor_strength.to_numpy(), np.where(hard, f.p0, f.pH), rtol=1e-6)
 
 
 def test_baselines_have_the_matched_mean_strength():

@@ -28,11 +28,11 @@ def test_free_fall(arch):
     for _ in range(50):
         sim.step_frame()
     t = sim.time_s
-    y = sim.step.state.to_numpy()["elem_pos"][0, 1]
+    y = sim.state.to_numpy()["elem_pos"][0, 1]
     assert t == pytest.approx(0.5, rel=1e-6)
     # velocity Verlet is exact for constant acceleration: only round-off remains
     assert y == pytest.approx(2.0 - 0.5 * 9.81 * t * t, abs=tol(arch, 1e-10, 2e-5))
-    vy = sim.step.state.to_numpy()["elem_vel"][0, 1]
+    vy = sim.state.to_numpy()["elem_vel"][0, 1]
     assert vy == pytest.approx(-9.81 * t, rel=tol(arch, 1e-10, 1e-5))
 
 
@@ -47,13 +47,13 @@ def test_local_damping_spares_free_fall_and_damps_a_bond(arch):
     for _ in range(50):
         sim.step_frame()
     t = sim.time_s
-    assert sim.step.state.to_numpy()["elem_vel"][0, 1] == pytest.approx(-9.81 * t, rel=1e-9)
+    assert sim.state.to_numpy()["elem_vel"][0, 1] == pytest.approx(-9.81 * t, rel=1e-9)
     scene = load_scene(SCENES / "two_bonded.toml", [f"material.local_damping={alpha}"])
     sim = make_sim(scene, arch)
     stretch = []
     for _ in range(240):  # 2.4 periods of ~99 frames
         sim.step_frame()
-        p = sim.step.state.elem_pos.to_numpy()
+        p = sim.state.elem_pos.to_numpy()
         stretch.append(np.linalg.norm(p[1] - p[0]) - 0.04)
     stretch = np.abs(np.array(stretch))
     first, later = stretch[:60].max(), stretch[180:].max()
@@ -67,7 +67,7 @@ def test_bond_axial_oscillation_period(arch):
     stretch, times = [], []
     for _ in range(1200):  # about 5 periods at 10 steps per frame
         sim.step_frame()
-        p = sim.step.state.elem_pos.to_numpy()  # one field, not the whole snapshot: this runs 1200 times
+        p = sim.state.elem_pos.to_numpy()  # one field, not the whole snapshot: this runs 1200 times
         stretch.append(np.linalg.norm(p[1] - p[0]) - rest)
         times.append(sim.time_s)
     stretch, times = np.array(stretch), np.array(times)
@@ -96,7 +96,7 @@ def test_bond_breaks_at_stretch_threshold_times_strength(arch, strength):
         sim = make_sim(scene, arch)
         for _ in range(60):  # past the first peak (a quarter period is ~55 frames)
             sim.step_frame()
-        snap = sim.step.state.to_numpy()
+        snap = sim.state.to_numpy()
         results[margin] = (snap["bond_intact"][0], snap["bond_broken_by"][0])
     assert results[0.99] == (False, 1)  # broken by stretch
     assert results[1.01] == (True, 0)
@@ -120,10 +120,10 @@ def test_bond_breaks_at_angle_threshold(arch, criterion, axis, code):
     scene = _spin_scene(axis)
     sim = make_sim(scene, arch)
     peak = 0.0
-    pairs, attach = sim.build.model.bond_pairs, sim.build.model.bond_attach
+    pairs, attach = sim.model.bond_pairs, sim.model.bond_attach
     for _ in range(STEPS):
         sim.step(1)
-        bend, twist = bond_angles_np(sim.step.state.elem_pos.to_numpy(), sim.step.state.elem_quat.to_numpy(), pairs, attach)
+        bend, twist = bond_angles_np(sim.state.elem_pos.to_numpy(), sim.state.elem_quat.to_numpy(), pairs, attach)
         peak = max(peak, float(bend[0] if criterion == "bend" else abs(twist[0])))
     assert peak > 1e-3
     for margin, expect_intact in ((0.99, False), (1.01, True)):
@@ -132,7 +132,7 @@ def test_bond_breaks_at_angle_threshold(arch, criterion, axis, code):
         scene.bonds.strength = (0.5,)
         sim = make_sim(scene, arch)
         sim.step(STEPS)
-        snap = sim.step.state.to_numpy()
+        snap = sim.state.to_numpy()
         assert snap["bond_intact"][0] == expect_intact, (criterion, margin, peak)
         assert snap["bond_broken_by"][0] == (0 if expect_intact else code)
 
@@ -142,7 +142,7 @@ def test_contact_restitution_matches_spring_dashpot(arch):
     sim = make_sim(scene, arch)
     for _ in range(40):  # 4 ms: contact lasts ~0.8 ms
         sim.step_frame()
-    v = sim.step.state.to_numpy()["elem_vel"]
+    v = sim.state.to_numpy()["elem_vel"]
     e_measured = (v[1, 0] - v[0, 0]) / 1.0
     m_eff = elem_mass(scene) / 2
     k, eta = scene.material.contact_stiffness_n_m, scene.material.contact_damping_normal_n_s_m
@@ -188,11 +188,11 @@ def test_momentum_conserved_in_breaking_impact(arch):
     scene = _small_wall(shot_speed=12.0)
     sim = make_sim(scene, arch)
     sim.step(1)
-    p0, L0 = _momenta(sim.step.state.to_numpy(), sim.build.model)
+    p0, L0 = _momenta(sim.state.to_numpy(), sim.model)
     for _ in range(20):
         sim.step_frame()
-    snap = sim.step.state.to_numpy()
-    p1, L1 = _momenta(snap, sim.build.model)
+    snap = sim.state.to_numpy()
+    p1, L1 = _momenta(snap, sim.model)
     assert (~snap["bond_intact"]).sum() > 10  # the impact really broke the wall
     scale = np.linalg.norm(p0)
     assert np.linalg.norm(p1 - p0) / scale < tol(arch, 1e-9, 1e-4)
@@ -223,7 +223,7 @@ def test_same_seed_same_result(arch):
         sim = make_sim(_small_wall(shot_speed=12.0), arch)
         for _ in range(5):
             sim.step_frame()
-        runs.append(sim.step.state.to_numpy())
+        runs.append(sim.state.to_numpy())
     for key in ("elem_pos", "elem_vel", "elem_quat", "bond_intact", "ball_pos"):
         np.testing.assert_array_equal(runs[0][key], runs[1][key], err_msg=key)
 
@@ -239,7 +239,7 @@ def test_floor_restitution_of_a_dropped_element(arch):
     sim = make_sim(scene, arch)
     for _ in range(30):  # 3 ms; the contact lasts ~0.4 ms
         sim.step_frame()
-    v = sim.step.state.to_numpy()["elem_vel"][0]
+    v = sim.state.to_numpy()["elem_vel"][0]
     m, k, eta = elem_mass(scene), scene.floor.stiffness_n_m, scene.floor.damping_normal_n_s_m
     zeta = eta / (2 * math.sqrt(m * k))
     expected = math.exp(-zeta * math.pi / math.sqrt(1 - zeta * zeta))
@@ -259,7 +259,7 @@ def test_ball_rests_on_the_floor_at_static_equilibrium(arch):
         sim.step_frame()
     mass = 7800.0 * 4.0 / 3.0 * math.pi * 0.1 ** 3
     expected = 0.1 - mass * 9.81 / scene.floor.stiffness_n_m
-    snap = sim.step.state.to_numpy()
+    snap = sim.state.to_numpy()
     assert snap["ball_active"][0]
     assert snap["ball_pos"][0, 1] == pytest.approx(expected, abs=tol(arch, 1e-6, 1e-5))
     assert abs(snap["ball_vel"][0, 1]) < 1e-3
@@ -280,10 +280,10 @@ def test_sliding_sphere_rolls_at_five_sevenths(arch):
     mu, g = scene.floor.friction_coefficient, 9.81
     t_roll = 2 * 1.0 / (7 * mu * g)
     sim.step(round(0.5 * t_roll / sim.dt))
-    v_half = sim.step.state.to_numpy()["elem_vel"][0, 0]
+    v_half = sim.state.to_numpy()["elem_vel"][0, 0]
     assert v_half == pytest.approx(1.0 - mu * g * 0.5 * t_roll, rel=tol(arch, 5e-3, 1e-2))  # decelerating at mu g
     sim.step(round(1.0 * t_roll / sim.dt))
-    snap = sim.step.state.to_numpy()
+    snap = sim.state.to_numpy()
     assert snap["elem_vel"][0, 0] == pytest.approx(5.0 / 7.0, rel=tol(arch, 3e-3, 1e-2))
     assert snap["elem_omega"][0, 2] == pytest.approx(-snap["elem_vel"][0, 0] / r, rel=tol(arch, 5e-3, 1e-2))
 
@@ -299,7 +299,7 @@ def test_fire_launches_a_ball_now_from_a_free_slot(arch):
     t_fire = sim.time_s
     assert sim.fire((0.0, 5.0, 1.0), (0.0, 0.0, -2.0), radius_m=0.05) == 0
     sim.step(100)
-    snap = sim.step.state.to_numpy()
+    snap = sim.state.to_numpy()
     assert snap["ball_active"][0] and not snap["ball_active"][1]
     assert snap["ball_pos"][0, 2] == pytest.approx(1.0 - 2.0 * (sim.time_s - t_fire), abs=tol(arch, 1e-9, 1e-5))
     assert sim.fire((0, 5, 1), (0, 0, -2)) == 1 and sim.fire((0, 5, 1), (0, 0, -2)) == -1  # slots used up

@@ -100,7 +100,7 @@ def test_null_viewer_draws_nothing():
 # --- Taichi: the cell mesh kernel and colours -------------------------------------------------
 def test_update_moves_and_rotates_every_cell(wall_sim):
     sim, cells = wall_sim, wall_sim.model.cells
-    st = sim.step.state
+    st = sim.state
     mesh = CellMesh(cells)  # inflate_m = 0: the exact cells
     pos, quat = st.elem_pos.to_numpy(), st.elem_quat.to_numpy()
     rng = np.random.default_rng(3)
@@ -144,7 +144,7 @@ def row_sim(arch):
 
 def test_colour_modes_for_a_hand_made_split(row_sim):
     sim = row_sim
-    sim.step.state.bond_intact[1] = 0  # split {0, 1} | {2, 3}; {4} is alone
+    sim.state.bond_intact[1] = 0  # split {0, 1} | {2, 3}; {4} is alone
     frag = element_colours(sim, "fragment")
     assert frag.shape == (5, 3) and frag.dtype == np.float32
     # fragments by size, ties by first element: {0, 1} -> 0, {2, 3} -> 1, {4} -> 2
@@ -155,7 +155,7 @@ def test_colour_modes_for_a_hand_made_split(row_sim):
     np.testing.assert_array_equal(frag[4], fragment_palette([2])[0])
     assert np.abs(frag[2] - frag[0]).max() > 0.1 and np.abs(frag[4] - frag[2]).max() > 0.1
 
-    sim.step.state.set_strengths(np.array([1.0, 0.1, 0.01]), np.array([0, 1, 2]))
+    sim.state.set_strengths(np.array([1.0, 0.1, 0.01]), np.array([0, 1, 2]))
     level = element_colours(sim, "level")  # mean levels 0, 0.5, 1.5, 2 over the top level 2
     np.testing.assert_allclose(level[:4], ramp([0.0, 0.25, 0.75, 1.0]), atol=1e-6)
     np.testing.assert_array_equal(level[4], NO_BONDS)
@@ -169,7 +169,7 @@ def test_colour_modes_for_a_hand_made_split(row_sim):
     with pytest.raises(ValueError, match="colour mode"):
         element_colours(sim, "rainbow")
     with pytest.raises(ValueError, match="with_cells=True"):
-        CellMesh(sim.build.model.cells)  # explicit elements have no cells
+        CellMesh(sim.model.cells)  # explicit elements have no cells
     sim.reset()
 
 
@@ -244,7 +244,7 @@ def test_offscreen_render_shows_the_wall_where_the_camera_puts_it(wall_sim):
 
         # the next frame shows the moved state (no stale frame): shift the wall by 6 cm in x
         shift = np.array([0.06, 0.0, 0.0])
-        sim.step.state.elem_pos.from_numpy((sim.step.state.elem_pos.to_numpy() + shift).astype(sim.step.state._np_float))
+        sim.state.elem_pos.from_numpy((sim.state.elem_pos.to_numpy() + shift).astype(sim.state._np_float))
         img2 = viewer.render(sim)
         _check_wall_coverage(img2, cam, md.box_lo + shift, md.box_hi + shift)
 
@@ -274,7 +274,7 @@ def test_every_frame_shows_the_wall(arch):
         for frame in range(4):
             if frame == 2:
                 sim.fire([0.0, 0.5, 0.6], [0.0, 0.0, -1.0], radius_m=0.05)
-            _check_wall_coverage(viewer.render(sim), viewer.camera, sim.build.model.box_lo, sim.build.model.box_hi)
+            _check_wall_coverage(viewer.render(sim), viewer.camera, sim.model.box_lo, sim.model.box_hi)
     finally:
         viewer.close()
 
@@ -290,7 +290,7 @@ def test_offscreen_render_of_the_default_scene(arch):
     from sim.simulation import Simulation
     scene = load_scene(ROOT / "scenes" / "default.toml", ["wall.settle_s=0.0"])
     sim = Simulation(build_model(scene, with_cells=True))
-    md = sim.build.model
+    md = sim.model
     viewer = OffscreenViewer(size=(480, 270), floor=False)
     try:
         img = viewer.render(sim)

@@ -53,16 +53,16 @@ def test_settled_wall_sleeps_and_a_ball_wakes_only_what_it_disturbs():
     wide = ["wall.size_m=[0.9, 0.3, 0.08]", "wall.elements=360", "wall.settle_s=0.01",
             "shots[0].position_m=[-0.35, 0.15, 0.2]", "shots[0].time_s=0.005", "sim.frame_rate_hz=500"]
     sim = Simulation.from_scene(load_scene(TINY, wide), arch="cpu")
-    assert sim.step.state.elem_awake.to_numpy().sum() == 0  # settled = at rest = asleep
+    assert sim.state.elem_awake.to_numpy().sum() == 0  # settled = at rest = asleep
     for _ in range(5):  # 10 ms: the ball, launched at 5 ms, arrives at 11.7 ms
         sim.step_frame()
-    assert sim.step.state.elem_awake.to_numpy().sum() == 0
+    assert sim.state.elem_awake.to_numpy().sum() == 0
     sim.step_frame()  # 12 ms: just hit; the disturbance crosses the 0.9 m wall in ~6 ms
-    awake = sim.step.state.elem_awake.to_numpy().astype(bool)
-    x = sim.step.state.elem_pos.to_numpy()[:, 0]
+    awake = sim.state.elem_awake.to_numpy().astype(bool)
+    x = sim.state.elem_pos.to_numpy()[:, 0]
     assert awake[x < -0.3].mean() > 0.9  # around the impact
     assert awake[x > 0.3].mean() < 0.1   # the far end has not been disturbed yet
-    moved = np.abs(sim.step.state.elem_pos.to_numpy() - sim.initial_pos).max(axis=1)
+    moved = np.abs(sim.state.elem_pos.to_numpy() - sim.initial_pos).max(axis=1)
     assert moved[~awake].max() == 0.0  # a sleeping element does not move at all
 
 
@@ -79,17 +79,17 @@ def test_sleeping_keeps_an_impact_within_tolerance():
 
 def test_a_sleeping_element_wakes_when_its_bond_breaks():
     sim = Simulation.from_scene(load_scene(TINY, ["wall.settle_s=0.01", "shots[0].time_s=1e9"]), arch="cpu")
-    st, pairs = sim.step.state, sim.build.model.bond_pairs
+    st, pairs = sim.state, sim.model.bond_pairs
     assert st.elem_awake.to_numpy().sum() == 0
     mine = np.flatnonzero((pairs == 0).any(axis=1))  # element 0's bonds, made to break at any strain
-    strength = np.ones(sim.build.model.n_bonds)
+    strength = np.ones(sim.model.n_bonds)
     strength[mine] = 0.0
     st.set_strengths(strength)
     st.elem_awake[0] = 1
     st.elem_vel[0] = [0.0, 0.0, 0.5 * sim.scene.sim.sleep_speed_m_s]  # too slow to wake anything itself
     sim.step(2)
-    intact = st.bond_intact.to_numpy()[: sim.build.model.n_bonds].astype(bool)
-    assert not intact[mine].any() and intact.sum() == sim.build.model.n_bonds - len(mine)
+    intact = st.bond_intact.to_numpy()[: sim.model.n_bonds].astype(bool)
+    assert not intact[mine].any() and intact.sum() == sim.model.n_bonds - len(mine)
     partners = set(pairs[mine].ravel()) - {0}
     awake = st.elem_awake.to_numpy().astype(bool)
     assert set(np.flatnonzero(awake)) == partners | {0}
@@ -105,11 +105,11 @@ def test_a_loaded_bond_wakes_its_sleeping_end():
         sim = Simulation.from_scene(load_scene(TINY, ["wall.settle_s=0.01", "shots[0].time_s=1e9",
                                                       "material.bond_break_strain=6e-4", "sim.sleep_speed_m_s=0.02",
                                                       f"sim.sleep_wake_load={load}"]), arch="cpu")
-        st, pairs = sim.step.state, sim.build.model.bond_pairs
+        st, pairs = sim.state, sim.model.bond_pairs
         st.elem_awake[0] = 1
         st.elem_pos[0] = (st.elem_pos.to_numpy()[0] + [1e-5, 0.0, 0.0]).tolist()  # strain <= 3e-4: half the threshold
         sim.step(1)
-        assert st.bond_intact.to_numpy()[: sim.build.model.n_bonds].all()
+        assert st.bond_intact.to_numpy()[: sim.model.n_bonds].all()
         partners = set(pairs[(pairs == 0).any(axis=1)].ravel()) - {0}
         awake = set(np.flatnonzero(st.elem_awake.to_numpy()))
         assert awake - partners <= {0}

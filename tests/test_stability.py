@@ -44,17 +44,17 @@ def test_a_diverging_run_stops_with_a_diagnosis_and_keeps_its_outputs(tmp_path):
 def test_check_health_names_the_element():
     sim = Simulation.from_scene(load_scene(TINY))
     sim.check_health()
-    pos = sim.step.state.elem_pos.to_numpy()
+    pos = sim.state.elem_pos.to_numpy()
     pos[7] = np.nan
-    sim.step.state.elem_pos.from_numpy(pos)
+    sim.state.elem_pos.from_numpy(pos)
     with pytest.raises(SimulationDiverged, match=r"element 7 ") as err:
         sim.check_health()
     assert list(err.value.where["element"]) == [7]
     pos[7] = 0.0
-    sim.step.state.elem_pos.from_numpy(pos)
-    vel = sim.step.state.elem_vel.to_numpy()
+    sim.state.elem_pos.from_numpy(pos)
+    vel = sim.state.elem_vel.to_numpy()
     vel[3] = [0.0, 0.0, 2.0 * sim.speed_limit_m_s()]
-    sim.step.state.elem_vel.from_numpy(vel)
+    sim.state.elem_vel.from_numpy(vel)
     with pytest.raises(SimulationDiverged, match=r"element 3 moves at") as err:
         sim.check_health()
     assert sim.speed_limit_m_s() == pytest.approx(3 * 15.0 + (2 * 9.81 * 10) ** 0.5 + 1, rel=1e-3)
@@ -116,6 +116,6 @@ def test_energy_error_stays_bounded_over_a_long_run():
     for _ in range(100):  # 100 steps apart (a period is ~987): every phase is sampled
         sim.step(100)
         errors.append(abs(sim.energies()["total_j"] - e0) / e0)
-    assert sim.step.state.steps == 10_000
+    assert sim.state.steps == 10_000
     assert max(errors) < 3e-5
     assert max(errors[50:]) < 1.2 * max(errors[:50])

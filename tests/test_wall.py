@@ -42,7 +42,7 @@ def test_wall_breaks_into_fragments_when_shot():
     assert s["broken_by"]["stretch"] > 0
     assert sum(s["fragments"]) == s["elements"]
     # the ball went through or stuck in the wall: it lost speed
-    assert np.linalg.norm(sim.step.state.to_numpy()["ball_vel"][0]) < 15.0
+    assert np.linalg.norm(sim.state.to_numpy()["ball_vel"][0]) < 15.0
 
 
 @pytest.mark.parametrize("settle_s, expect_breaks", [(0.05, False), (0.0, True)])

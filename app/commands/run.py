@@ -52,7 +52,7 @@ def run_scene(args) -> int:
     model, sim, build_s = build_simulation(scene, with_cells=False)
     recorder = TrajectoryRecorder() if args.trajectory else None
     if recorder is not None:
-        recorder.add(sim.step.state.to_numpy())
+        recorder.add(sim.state.to_numpy())
     completed, code = False, 0
     bar = tqdm(total=frames, unit="frame", disable=args.quiet or None, file=sys.stderr,
                desc=f"{scene.name} ({model.n_elements} elements, {sim.arch})")
@@ -61,7 +61,7 @@ def run_scene(args) -> int:
             sim.step_frame()
             sim.check_health()
             if recorder is not None:
-                recorder.add(sim.step.state.to_numpy())
+                recorder.add(sim.state.to_numpy())
             bar.update(1)
         completed = True
     except KeyboardInterrupt:

@@ -224,7 +224,7 @@ def element_colours(sim, mode: str = "material") -> np.ndarray:
     - strength: mean log10 p_i of the element's bonds (`state.bond_strength`), between the weakest
       and strongest of p_H, p_0 and the current strengths.
     Reads the current bond table from the Taichi state (a few small copies)."""
-    md, st = sim.build.model, sim.step.state
+    md, st = sim.model, sim.state
     n, m = md.n_elements, md.n_bonds
     if mode == "material" or (mode == "map" and (getattr(sim, "map", None) is None or md.box_lo is None)):
         return material_colours(n)

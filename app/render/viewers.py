@@ -142,7 +142,7 @@ class OffscreenViewer:
     def _bind(self, sim):
         """Allocate the render buffers of a model (once per model)."""
         ti = _ti()
-        md = sim.build.model
+        md = sim.model
         self._model = md
         self._colour_key = None
         self._debris_mesh = None
@@ -153,7 +153,7 @@ class OffscreenViewer:
         self._warmups = WARMUP_RENDERS
         self._no_debris = ti.Vector.field(3, ti.f32, 3)
         self._no_debris.from_numpy(np.array([[0.0, -1e3, 0.0]] * 3, np.float32))
-        nb = sim.step.state.n_balls
+        nb = sim.state.n_balls
         self._ball_centres = ti.Vector.field(3, ti.f32, nb)
         self._ball_radii = ti.field(ti.f32, nb)
         self._floor = None
@@ -176,10 +176,10 @@ class OffscreenViewer:
     def draw(self, sim) -> None:
         if self._window is None:
             self._open()
-        if self._model is not sim.build.model:
+        if self._model is not sim.model:
             self._bind(sim)
         t0 = time.perf_counter()
-        st = sim.step.state
+        st = sim.state
         key = self.color_mode if self.color_mode == "material" else None  # material colours never change
         colours = None
         if key is None or key != self._colour_key:
@@ -227,7 +227,7 @@ class OffscreenViewer:
         if self.cells is not None:
             scene.mesh(self.cells.vertices, normals=self.cells.normals, per_vertex_color=self.cells.corner_colours)
         else:
-            scene.particles(self._elem_centres, radius=float(sim.build.model.elem_radius), per_vertex_color=self._elem_colours)
+            scene.particles(self._elem_centres, radius=float(sim.model.elem_radius), per_vertex_color=self._elem_colours)
         if self._floor is not None:
             scene.mesh(self._floor, normals=self._floor_normals, color=FLOOR_COLOUR)
         if self.cells is not None:

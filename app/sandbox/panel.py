@@ -127,8 +127,8 @@ def draw(box, gui):
     c, st, sim = box.controls, box.stats, box.sim
     with gui.sub_window("Shatterbox", *PANEL) as w:
         w.text(f"t = {sim.time_s:.3f} s   {st.fps:.0f} fps   x{st.real_time_factor:.3f} real time")
-        w.text(f"{sim.build.model.n_elements} elements, {sim.build.model.n_bonds} bonds")
-        w.text(f"bonds broken {st.bonds_broken}   fragments {st.fragments}   H = {sim.fracture.grouping.top_level}")
+        w.text(f"{sim.model.n_elements} elements, {sim.model.n_bonds} bonds")
+        w.text(f"bonds broken {st.bonds_broken}   fragments {st.fragments}   H = {sim.grouping.top_level}")
         iou = "-" if st.shape_iou is None else f"{st.shape_iou:.3f}"
         rec = f"   REC {box.recorder[0].count} frames" if box.recorder is not None else ""
         w.text(f"shape IoU {iou}{rec}")

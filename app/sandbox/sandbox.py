@@ -361,19 +361,19 @@ class Sandbox:
 
     def status(self) -> dict:
         st, sim = self.stats, self.sim
-        pos = sim.step.state.elem_pos.to_numpy()
-        levels = sim.step.state.bond_level.to_numpy()[: sim.build.model.n_bonds]
+        pos = sim.state.elem_pos.to_numpy()
+        levels = sim.state.bond_level.to_numpy()[: sim.model.n_bonds]
         return {
             "scene": self.scene.name, "frame": self.frame_count, "sim_frames": sim.frames_done,
             "sim_time_s": sim.time_s, "window_fps": st.fps, "real_time_factor": st.real_time_factor,
-            "elements": sim.build.model.n_elements, "bonds": sim.build.model.n_bonds, "bonds_broken": st.bonds_broken,
-            "fragments": st.fragments, "levels": sim.fracture.grouping.top_level, "shape_iou": st.shape_iou,
+            "elements": sim.model.n_elements, "bonds": sim.model.n_bonds, "bonds_broken": st.bonds_broken,
+            "fragments": st.fragments, "levels": sim.grouping.top_level, "shape_iou": st.shape_iou,
             "balls_fired": self.balls_fired, "regroups": self.regroups, "map_version": self.canvas.version,
             "hard_fraction": float(np.mean(self.canvas.hardness >= 0.5)),
             "positions_sha1": hashlib.sha1(np.ascontiguousarray(pos).tobytes()).hexdigest(),
             "bond_levels_sha1": hashlib.sha1(np.ascontiguousarray(levels).tobytes()).hexdigest(),
-            "wall_box_m": [list(map(float, sim.build.model.box_lo)), list(map(float, sim.build.model.box_hi))]
-            if sim.build.model.box_lo is not None else None,
+            "wall_box_m": [list(map(float, sim.model.box_lo)), list(map(float, sim.model.box_hi))]
+            if sim.model.box_lo is not None else None,
             "window_size": list(self.size),
             "camera": {"target": list(map(float, self.orbit.target)), "yaw_deg": self.orbit.yaw_deg,
                        "pitch_deg": self.orbit.pitch_deg, "distance_m": self.orbit.distance_m,

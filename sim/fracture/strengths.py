@@ -109,14 +109,3 @@ class FractureControl:
             raise ValueError("the binary strategy needs a brittleness map (fracture.map)")
         weak = spec.binary_brittle_strength or (float(hier_strength[~hard].mean()) if (~hard).any() else spec.pH)
         return Grouping("binary", (~hard).astype(np.int32), np.where(hard, spec.p0, weak), hard, hard_elements, anchors)
-
-
-def load_scene_map(spec, scene_dir: Optional[Path] = None):
-    """The scene's brittleness map, or None. A relative path is taken from the scene file's folder."""
-    from sim.scene.brittleness import load_map
-    if not spec.map:
-        return None
-    path = Path(spec.map)
-    if not path.is_absolute() and scene_dir is not None and (scene_dir / path).exists():
-        path = scene_dir / path
-    return load_map(path)

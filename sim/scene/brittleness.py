@@ -31,8 +31,10 @@ a file that is not an image or cannot be decoded, a zero-size image, and an imag
 from __future__ import annotations
 
 import os
+from pathlib import Path
 import warnings
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 from PIL import Image, ImageOps, UnidentifiedImageError
@@ -188,3 +190,13 @@ def hard_bonds(bond_midpoints, box_lo, box_hi, bmap: BrittlenessMap, threshold: 
     mid = np.asarray(bond_midpoints, dtype=np.float64).reshape(-1, 3)
     u, v = wall_face_uv(mid, box_lo, box_hi)
     return bmap.is_hard(u, v, threshold)
+
+
+def load_scene_map(spec, scene_dir: Optional[Path] = None):
+    """The scene's brittleness map, or None. A relative path is taken from the scene file's folder."""
+    if not spec.map:
+        return None
+    path = Path(spec.map)
+    if not path.is_absolute() and scene_dir is not None and (scene_dir / path).exists():
+        path = scene_dir / path
+    return load_map(path)

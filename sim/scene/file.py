@@ -109,7 +109,7 @@ def load_scene(path, overrides: list[str] | None = None) -> Scene:
     scene = scene_from_dict(data, source)
     if scene.fracture.map:  # a bad map is a bad scene: report it now, naming the key
         from sim.scene.brittleness import MapError
-        from sim.fracture.strengths import load_scene_map
+        from sim.scene.brittleness import load_scene_map
         try:
             load_scene_map(scene.fracture, Path(scene.source_dir))
         except MapError as exc:
