@@ -110,7 +110,7 @@ def closed_system_drift(steps):
     sim = Simulation.from_scene(load_scene(TINY, overrides))
     rng = np.random.default_rng(1)
     sim.state.elem_vel.from_numpy(rng.normal(0.0, 0.01, (sim.model.n_elements, 3)))
-    sim.solver.invalidate()
+    sim.notify_changed("velocities")
     e0 = sim.energies()["total_j"]
     worst, chunk = 0.0, max(1, steps // 200)
     for _ in range(steps // chunk):

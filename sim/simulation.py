@@ -1,4 +1,5 @@
-"""Simulation: a Model, its Taichi State and the Solver, with frame stepping, energies and summaries.
+"""Simulation: the Model, its State, the Control and the Solver together, with frame stepping,
+the user's actions (regroup, fire, gravity, reset), energies and summaries.
 
 This is the Python API most users want:
 
@@ -17,17 +18,15 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.measure.fragments import fragment_ids, fragment_table
-from sim.build.model import Model, build_model
-
+from sim.build.bonds import CRITERIA
+from sim.build.model import Model, ball_mass_inertia, build_model, shot_arrays
 from sim.fracture.strengths import FractureControl, Grouping
-from sim.scene.brittleness import load_scene_map
+from sim.measure.fragments import fragment_ids, fragment_table
 from sim.measure.metrics import fragment_statistics, shape_iou, shape_statistics, standing_fragment_iou
+from sim.scene.brittleness import load_scene_map
 from sim.scene.spec import FractureSpec, Scene, SceneError, check_value
 
 KEEP = object()  # regroup(): keep the current map
-
-from sim.build.bonds import CRITERIA
 
 
 FREE_FALL_M = 10.0  # m: the speed limit of check_health allows a fall from this high
@@ -45,8 +44,9 @@ class SimulationDiverged(RuntimeError):
 class Simulation:
     def __init__(self, model: Model, arch: str | None = None, precision: str | None = None):
         from sim.step.runtime import init_taichi
-        from sim.step.solver import Solver
-        from sim.step.state import State
+        from sim.step.settle import settle, start_at_rest
+        from sim.step.solver import Structure
+        from sim.step.workspace import acquire, bond_capacity
         scene = model.scene
         self.arch_requested = arch or scene.sim.arch
         self.precision = precision or scene.sim.precision
@@ -58,17 +58,29 @@ class Simulation:
                              scene.name, "sim.dt_s")
         self.arch = init_taichi(self.arch_requested, self.precision)
         self.model = model
-        self.state = State(model)
-        self.solver = Solver(self.state)
+        structure = Structure.of(scene, model.n_elements, bond_capacity(model.n_bonds))
+        self._workspace, self._release = acquire(structure, self)
+        ws = self._workspace
+        self.model_fields, self.state, self.control, self.solver = ws.model, ws.state, ws.control, ws.solver
+        self.model_fields.upload(model)
+        self.state.reset(model, model.n_bonds)
+        self.control.reset(scene)
+        self.solver.start()
         self.wall_time_s = 0.0
         self.frames_done = 0
         self.fracture = FractureControl(model)
+        self.fracture_settings: FractureSpec = scene.fracture  # in effect now; regroup replaces it
         self.map = load_scene_map(scene.fracture, Path(scene.source_dir) if scene.source_dir else None)
         self.grouping = None
         self.regroup()
-        self.settle_time_s = 0.0
-        self._settled_pose = self._settle()
+        t0 = time.perf_counter()
+        self._settled_pose = settle(model, self.state, self.control, self.solver)
+        if self._settled_pose is not None:
+            start_at_rest(scene, self.state, self.solver)
+        self._sync()
+        self.settle_time_s = time.perf_counter() - t0 if self._settled_pose is not None else 0.0
         self._debris = None
+        self.debris_enabled = False
         self.enable_debris(scene.debris.enabled)
         self.fastest_launch_m_s = max([float(np.linalg.norm(shot.velocity_m_s)) for shot in scene.shots] + [0.0])
         # what the start itself can give an element: its initial speed, or all the elastic energy
@@ -77,6 +89,18 @@ class Simulation:
         elastic = max(0.0, e["bond_j"] + e["contact_j"])
         self.initial_speed_scale_m_s = max(float(np.linalg.norm(model.elem_vel0, axis=1).max(initial=0.0)),
                                            math.sqrt(2.0 * elastic / float(model.elem_mass.min())))
+
+    def close(self):
+        """Give the Taichi fields and compiled kernels back for the next simulation of the same
+        structure (done anyway when this object is collected); this object is unusable after."""
+        self._release()
+        self.state = self.control = self.solver = self.model_fields = self._workspace = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
 
     @classmethod
     def from_scene(cls, scene: Scene, arch: str | None = None, precision: str | None = None,
@@ -108,18 +132,19 @@ class Simulation:
         """Turn fine debris on (allocated the first time) or off (then no debris kernel runs; the
         pieces already shed stay put and carry on when debris come back on; bonds broken while
         debris were off shed nothing)."""
-        self.scene.debris.enabled = bool(enabled)
-        self.state.debris_feed_on = bool(enabled)  # the step records collision energies only for debris
+        self.debris_enabled = bool(enabled)
+        self.control.debris_feed_on = self.debris_enabled  # the step records collision energies only for debris
         if enabled and self._debris is None:
-            from sim.step.debris import Debris
-            self._debris = Debris(self.state, self.scene.debris, self.scene.sim.seed)
+            spec = self.scene.debris
+            self._debris = self._workspace.debris(spec.max_pieces)
+            self._debris.configure(self.model, spec, self.scene.sim.seed)
         if enabled:
             self._debris.last_time = self.time_s
 
     @property
     def debris(self):
         """The `sim.step.debris.Debris` while debris are on, else None."""
-        return self._debris if self.scene.debris.enabled else None
+        return self._debris if self.debris_enabled else None
 
     def speed_limit_m_s(self) -> float:
         """No element of a healthy run moves faster than this: 3 x the fastest ball launched (a
@@ -142,11 +167,11 @@ class Simulation:
             rows = np.flatnonzero(~np.isfinite(values).all(axis=1))
             if len(rows):
                 bad[name] = rows
-        overflow = int(st.nbr_overflow[None])
+        overflow = int(self.solver.scratch.nbr_overflow[None])
         if overflow:
             raise SimulationDiverged(
                 f"by step {st.steps} (t = {self.time_s:.6g} s) an element had {overflow} more neighbours within "
-                f"2 r + skin than its list holds ({st.nbr_capacity}): elements overlap deeply, so contacts were "
+                f"2 r + skin than its list holds ({self.solver.scratch.nbr_capacity}): elements overlap deeply, so contacts were "
                 f"missed; reduce sim.neighbour_skin_radii or the initial overlaps", st.steps, {"neighbour overflow": overflow})
         speed = np.linalg.norm(vel, axis=1)
         limit = self.speed_limit_m_s()
@@ -178,56 +203,16 @@ class Simulation:
             return self.model.elem_pos0
         return self._settled_pose["elem_pos"].astype(np.float64)
 
-    def _settle(self):
-        """Let the wall settle under gravity (breaking off, drag on), then make that state t = 0 and
-        the reference breaking is measured from. Returns the settled pose, or None."""
-        wall = self.scene.wall
-        if wall is None or wall.settle_s <= 0:
-            return None
-        t0 = time.perf_counter()
-        st = self.state
-        if self.model.n_bonds and len(self.model.anchor_elem):  # start from the static solution
-            from sim.step.equilibrium import rotvec_to_quat, static_equilibrium
-            u, theta = static_equilibrium(self.model, self.scene.sim.gravity_m_s2)
-            st.elem_pos.from_numpy((self.model.elem_pos0 + u).astype(st._np_float))
-            st.elem_quat.from_numpy(rotvec_to_quat(theta).astype(st._np_float))
-        launch = st.ball_launch_time.to_numpy()
-        st.ball_launch_time.fill(np.inf)  # no ball flies while the wall settles
-        st.breaking_enabled[None], st.drag_per_s[None], st.sleep_enabled[None] = 0, wall.settle_drag_per_s, 0
-        self.solver.invalidate()
-        self.solver.step(max(1, round(wall.settle_s / self.dt)))
-        st.elem_vel.fill(0.0)
-        st.elem_omega.fill(0.0)
-        self.solver.capture_reference()
-        st.breaking_enabled[None], st.drag_per_s[None], st.sleep_enabled[None] = 1, 0.0, 1
-        self._start_asleep()
-        st.ball_launch_time.from_numpy(launch)
-        st.time[None], st.step_index[None], st.steps = 0.0, 0, 0
-        self._sync()
-        self.settle_time_s = time.perf_counter() - t0
-        return st.save_pose()
-
-    def _start_asleep(self):
-        """The settled wall is at rest (at equilibrium, velocities zeroed): with sleeping on it
-        starts asleep and wakes where it is disturbed."""
-        self.solver.invalidate()
-        if self.scene.sim.sleep:
-            st = self.state
-            st.elem_awake.fill(0)
-            st.elem_force.fill(0.0)
-            st.elem_torque.fill(0.0)
-
     def reset(self):
         """Back to the initial (settled) wall, no re-packing; the current bond strengths and levels
-        are kept."""
-        strength, level = self.state.bond_strength.to_numpy(), self.state.bond_level.to_numpy()
-        anchor = self.state.elem_anchor_strength.to_numpy()
-        self.state.reset()
-        self.state.set_strengths(strength[: self.model.n_bonds], level[: self.model.n_bonds], anchor)
-        self.solver.invalidate()
+        are kept (they are the Control's, which a reset leaves alone but for gravity and shots)."""
+        from sim.step.settle import start_at_rest
+        self.state.reset(self.model, self.model.n_bonds)
+        self.control.reset(self.scene)
+        self.solver.start()
         if self._settled_pose is not None:
             self.state.load_pose(self._settled_pose)
-            self._start_asleep()
+            start_at_rest(self.scene, self.state, self.solver)
         self.frames_done = 0
         if self._debris is not None:
             self._debris.reset()
@@ -238,17 +223,18 @@ class Simulation:
         no element moves, nothing is re-packed or re-allocated; works paused or running."""
         t0 = time.perf_counter()
         if changes:
-            spec = dataclasses.replace(self.scene.fracture, **changes)
+            spec = dataclasses.replace(self.fracture_settings, **changes)
             for f in dataclasses.fields(spec):
                 check_value(FractureSpec, f.name, getattr(spec, f.name), "regroup", f"fracture.{f.name}")
-            self.scene.fracture = spec
+            self.fracture_settings = spec
         if bmap is not KEEP:
             self.map = bmap
-        spec = self.scene.fracture
+        spec = self.fracture_settings
         if spec.strategy == "binary" and self.map is None:
             raise SceneError("the binary strategy needs a brittleness map", "regroup", "fracture.strategy")
         self.grouping = self.fracture.group(spec, self.map)
-        self.state.set_strengths(self.grouping.strength, self.grouping.levels, self.grouping.anchor_strength)
+        self.control.set_strengths(self.grouping.strength, self.grouping.levels, self.grouping.anchor_strength)
+        self.solver.notify_changed("strengths")
         self.last_regroup_s = time.perf_counter() - t0
         return self.grouping
 
@@ -256,69 +242,76 @@ class Simulation:
              recycle: bool = False) -> int:
         """Launch a ball now from a free slot; returns the slot, or -1 when all slots are used
         (with recycle=True the oldest slot is reused instead)."""
-        slot = self.state.shots_used
+        slot = self.control.shots_used
         if slot >= self.state.n_balls:
             if not recycle:
                 return -1
             slot = slot % self.state.n_balls
-        mass = density_kg_m3 * 4.0 / 3.0 * np.pi * radius_m ** 3
-        self.state.ball_pos[slot] = list(map(float, position))
-        self.state.ball_vel[slot] = list(map(float, velocity))
-        self.state.ball_radius[slot] = radius_m
-        self.state.ball_inv_mass[slot] = 1.0 / mass
-        self.state.ball_inv_inertia[slot] = 1.0 / (0.4 * mass * radius_m ** 2)
-        self.state.ball_launch_time[slot] = self.time_s
+        mass, inertia = ball_mass_inertia(radius_m, density_kg_m3)
+        self._place_ball(slot, position, velocity, radius_m, mass, inertia, self.time_s)
         self.fastest_launch_m_s = max(self.fastest_launch_m_s, float(np.linalg.norm(velocity)))
-        self.state.ball_active[slot] = 0  # the step launches it (a recycled slot starts afresh)
-        self.state.ball_omega[slot] = [0.0, 0.0, 0.0]
-        self.state.shots_used += 1
+        self.control.shots_used += 1
         return slot
+
+    def _place_ball(self, slot, position, velocity, radius_m, mass_kg, inertia_kg_m2, launch_time_s):
+        """The one place a ball slot is set up: the step launches it at its time."""
+        self.state.place_ball(slot, position, velocity, radius_m, mass_kg, inertia_kg_m2)
+        self.control.ball_launch_time[slot] = launch_time_s
+        self.solver.notify_changed("balls")
 
     def clear_balls(self):
         """Remove every ball, flying or due (the scripted shots too, until `play_shots` or `reset`)."""
         self.state.ball_active.fill(0)
-        self.state.ball_launch_time.fill(np.inf)
-        self.state.shots_used = 0
-        self.solver.invalidate()
+        self.control.ball_launch_time.fill(np.inf)
+        self.control.shots_used = 0
+        self.solver.notify_changed("balls")
 
     def play_shots(self):
         """Fire the scene's scripted shots again, their times counted from now (balls in their
         slots are replaced)."""
-        from sim.build.model import shot_arrays
-        shots, k = shot_arrays(self.scene), len(self.scene.shots)
-        st, now = self.state, self.time_s
-        for slot in range(k):
-            st.ball_active[slot] = 0
-            st.ball_pos[slot] = shots["pos"][slot].tolist()
-            st.ball_vel[slot] = shots["vel"][slot].tolist()
-            st.ball_omega[slot] = [0.0, 0.0, 0.0]
-            st.ball_quat[slot] = [1.0, 0.0, 0.0, 0.0]
-            st.ball_radius[slot] = float(shots["radius"][slot])
-            st.ball_inv_mass[slot] = 1.0 / float(shots["mass"][slot])
-            st.ball_inv_inertia[slot] = 1.0 / float(shots["inertia"][slot])
-            st.ball_launch_time[slot] = now + float(shots["launch_time"][slot])
-        st.shots_used = max(st.shots_used, k)
-        self.solver.invalidate()
+        shots, now = shot_arrays(self.scene), self.time_s
+        for slot in range(len(self.scene.shots)):
+            self._place_ball(slot, shots["pos"][slot], shots["vel"][slot], shots["radius"][slot], shots["mass"][slot],
+                             shots["inertia"][slot], now + float(shots["launch_time"][slot]))
+        self.control.shots_used = max(self.control.shots_used, len(self.scene.shots))
+
+    @property
+    def gravity_m_s2(self) -> np.ndarray:
+        """Gravity in effect now (the scene's until `set_gravity`)."""
+        return self.control.gravity.to_numpy().astype(np.float64)
 
     def set_gravity(self, gravity_m_s2):
         """Change gravity while running (a 0-D field: no recompilation)."""
-        self.state.gravity[None] = list(map(float, gravity_m_s2))
-        self.state.elem_awake.fill(1)  # sleepers rest under the old gravity
+        self.control.gravity[None] = list(map(float, gravity_m_s2))
+        self.solver.notify_changed("gravity")
+
+    def notify_changed(self, what: str):
+        """After writing `state` fields by hand (e.g. positions): see `Solver.notify_changed`."""
+        self.solver.notify_changed(what)
 
     def _sync(self):
         import taichi as ti
         ti.sync()
 
     # --- looking at it ------------------------------------------------------
+    def arrays(self) -> dict:
+        """The state as numpy arrays, with the bond table and the strengths in effect: what energies
+        and summaries read (`snapshot` adds the fragments)."""
+        m = self.model.n_bonds
+        out = self.state.to_numpy()
+        strength, level, _anchor = self.control.strengths(m)
+        out.update(bond_pairs=self.model.bond_pairs.astype(np.int32), bond_strength=strength, bond_level=level)
+        return out
+
     def snapshot(self) -> dict:
-        snap = self.state.to_numpy()
+        snap = self.arrays()
         snap["fragment_id"] = fragment_ids(self.model.n_elements, self.model.bond_pairs, snap["bond_intact"])
         return snap
 
     def energies(self, snap: dict | None = None) -> dict:
         """Kinetic, gravitational, bond and contact energies in J, computed in float64 on the host."""
         from sim.measure.energy import energies
-        return energies(self.model, snap or self.state.to_numpy())
+        return energies(self.model, snap or self.arrays())
 
     def shape_iou(self, snap: dict | None = None):
         """IoU of the hard region's elements with the elements still within 2r of where they were
@@ -326,7 +319,7 @@ class Simulation:
         g = self.grouping
         if g is None or g.hard_elements is None:
             return None
-        snap = snap or self.state.to_numpy()
+        snap = snap or self.arrays()
         return shape_iou(g.hard_elements, snap["elem_pos"], self.initial_pos, 2.0 * self.model.elem_radius)
 
     def _shape_measures(self, snap: dict) -> dict:
@@ -378,11 +371,11 @@ class Simulation:
             "debris_shed": int(self._debris.count[None]) if self._debris is not None else 0,
             "debris_pieces": self._debris.n_alive() if self._debris is not None else 0,
             "strategy": self.grouping.strategy,
-            "map": self.scene.fracture.map or None,
+            "map": self.fracture_settings.map or None,
             "levels": self.grouping.top_level,
             "bonds_per_level": self.grouping.bonds_per_level(),
             "hard_elements": None if self.grouping.hard_elements is None else int(self.grouping.hard_elements.sum()),
-            "grouping": self.scene.fracture.grouping,
+            "grouping": self.fracture_settings.grouping,
             "shape_iou": self.shape_iou(snap),
             **self._shape_measures(snap),
             "standing_tolerance_m": 2.0 * md.elem_radius,
@@ -391,9 +384,9 @@ class Simulation:
             "precision": self.precision,
             "integrator": self.scene.sim.integrator,
             "step_loop": "serial" if self.solver.serial else "parallel",
-            "neighbour_list_builds": int(self.state.grid_builds[None]),
+            "neighbour_list_builds": int(self.solver.scratch.grid_builds[None]),
             "elements_asleep": int(md.n_elements - self.state.elem_awake.to_numpy().sum()),
-            "bond_compactions": int(self.state.bond_compactions[None]),
-            "bonds_in_loop": int(self.state.n_active_bonds[None]),
+            "bond_compactions": int(self.solver.scratch.bond_compactions[None]),
+            "bonds_in_loop": int(self.solver.scratch.n_active_bonds[None]),
             "seed": self.scene.sim.seed,
         }

@@ -72,13 +72,13 @@ def test_shape_grouping_in_a_simulation_and_anchors_that_follow_the_map(sim):
     np.testing.assert_array_equal(g.hard_bonds, ends.all(axis=1))
     assert g.top_level == f.piece_level + 1
     assert np.all(g.levels[ends[:, 0] != ends[:, 1]] == g.top_level)
-    anchors = sim.state.elem_anchor_strength.to_numpy()
+    anchors = sim.control.elem_anchor_strength.to_numpy()
     np.testing.assert_allclose(anchors, np.where(hard, f.p0, f.pH), rtol=1e-6)
     sim.regroup(grouping="literal")
-    np.testing.assert_array_equal(sim.state.elem_anchor_strength.to_numpy(), 1.0)
+    np.testing.assert_array_equal(sim.control.elem_anchor_strength.to_numpy(), 1.0)
     sim.regroup(grouping="shape")
     sim.reset()  # a reset keeps the anchors' strengths with the bonds'
-    np.testing.assert_allclose(sim.state.elem_anchor_strength.to_numpy(), np.where(hard, f.p0, f.pH), rtol=1e-6)
+    np.testing.assert_allclose(sim.control.elem_anchor_strength.to_numpy(), np.where(hard, f.p0, f.pH), rtol=1e-6)
 
 
 def test_baselines_have_the_matched_mean_strength():

@@ -39,8 +39,8 @@ def test_lazy_neighbour_lists_match_rebuilding_every_step():
     lazy = run(ELASTIC + ["sim.neighbour_skin_radii=0.5", "sim.precision=\"f64\""])
     every = run(ELASTIC + ["sim.neighbour_skin_radii=0.0", "sim.precision=\"f64\""])
     steps = lazy.state.steps
-    assert every.state.grid_builds[None] >= steps  # every step (and the first force evaluation)
-    assert lazy.state.grid_builds[None] < 0.2 * steps
+    assert every.solver.scratch.grid_builds[None] >= steps  # every step (and the first force evaluation)
+    assert lazy.solver.scratch.grid_builds[None] < 0.2 * steps
     r = lazy.model.elem_radius
     err = np.abs(lazy.state.elem_pos.to_numpy() - every.state.elem_pos.to_numpy()).max()
     assert err < 1e-6 * r  # f64: only the order of the force sums differs
@@ -125,12 +125,12 @@ def test_compaction_drops_broken_bonds_and_changes_nothing():
     off = run(breaking + ["sim.bond_compaction=0"], frames=6)
     intact = on.state.bond_intact.to_numpy()[:on.model.n_bonds].astype(bool)
     assert (~intact).sum() > 0.1 * len(intact)  # a real break-up
-    assert on.state.bond_compactions[None] >= 2 and off.state.bond_compactions[None] == 0
-    loop = on.state.bond_active.to_numpy()[:on.state.n_active_bonds[None]]
+    assert on.solver.scratch.bond_compactions[None] >= 2 and off.solver.scratch.bond_compactions[None] == 0
+    loop = on.solver.scratch.bond_active.to_numpy()[:on.solver.scratch.n_active_bonds[None]]
     assert np.all(np.diff(loop) > 0)  # in index order
     assert set(np.flatnonzero(intact)) <= set(loop)  # every intact bond is still visited
     assert len(loop) - intact.sum() <= 0.05 * len(loop) + 1  # and at most the threshold of broken ones
-    assert off.state.n_active_bonds[None] == off.model.n_bonds
+    assert off.solver.scratch.n_active_bonds[None] == off.model.n_bonds
     assert np.array_equal(intact, off.state.bond_intact.to_numpy()[:off.model.n_bonds].astype(bool))
     r = on.model.elem_radius
     assert np.abs(on.state.elem_pos.to_numpy() - off.state.elem_pos.to_numpy()).max() < 1e-9 * r

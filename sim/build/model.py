@@ -1,7 +1,8 @@
 """Model: the built, static description of a scene as numpy arrays (nothing here changes in time).
 
 `build_model(scene)` packs the wall, makes the Delaunay bonds and the Voronoi cells, and computes
-masses and bond rest geometry. The Taichi-side state is made from a Model by `sim.step.state.State`.
+masses and bond rest geometry (docs/method.md §2-§3). A Simulation copies it into Taichi fields
+(`sim.step.model_fields`) next to the State of the run (`sim.step.state`).
 Initial orientations are the identity, so body-frame rest vectors equal world vectors at build.
 """
 from __future__ import annotations
@@ -140,18 +141,24 @@ def build_model(scene: Scene, with_cells: bool = True, progress=None) -> Model:
     )
 
 
+def ball_mass_inertia(radius_m, density_kg_m3):
+    """Mass (kg) and moment of inertia (kg m^2, solid sphere 2/5 m r^2) of a ball."""
+    mass = density_kg_m3 * 4.0 / 3.0 * math.pi * np.asarray(radius_m, dtype=np.float64) ** 3
+    return mass, 0.4 * mass * np.asarray(radius_m, dtype=np.float64) ** 2
+
+
 def shot_arrays(scene: Scene) -> dict:
     """Ball slots as arrays, capacity sim.max_balls; unused slots never launch."""
     cap = scene.sim.max_balls
     out = {
-        "radius": np.full(cap, 0.05), "mass": np.ones(cap), "pos": np.zeros((cap, 3)),
-        "vel": np.zeros((cap, 3)), "launch_time": np.full(cap, np.inf),
+        "radius": np.full(cap, 0.05), "density": np.full(cap, 7800.0),  # empty slots never launch
+        "pos": np.zeros((cap, 3)), "vel": np.zeros((cap, 3)), "launch_time": np.full(cap, np.inf),
     }
     for i, s in enumerate(scene.shots):
         out["radius"][i] = s.radius_m
-        out["mass"][i] = s.density_kg_m3 * 4.0 / 3.0 * math.pi * s.radius_m ** 3
+        out["density"][i] = s.density_kg_m3
         out["pos"][i] = s.position_m
         out["vel"][i] = s.velocity_m_s
         out["launch_time"][i] = s.time_s
-    out["inertia"] = 0.4 * out["mass"] * out["radius"] ** 2
+    out["mass"], out["inertia"] = ball_mass_inertia(out["radius"], out["density"])
     return out

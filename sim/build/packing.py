@@ -1,4 +1,4 @@
-"""Random packing of equal spheres into a box (METHOD.md section 2, paper 3.1).
+"""Random packing of equal spheres into a box (docs/method.md §2, paper 3.1).
 
 Centres are drawn uniformly inside the box, then pushed apart by a contact-like displacement until
 no two centres are closer than 2r, while staying inside the box. The layout depends only on the

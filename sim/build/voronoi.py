@@ -1,6 +1,7 @@
 """Voronoi cell of every sphere centre, clipped to an axis-aligned box (build-time geometry).
 
-Each element is drawn (and weighed) as its Voronoi cell clipped to the object box. Cells come from
+Each element is drawn as its Voronoi cell clipped to the object box (docs/method.md §7; masses do
+not come from the cells: the wall's mass is shared equally, sim/build/model.py). Cells come from
 the mirror trick: reflecting every centre across the six box faces makes each original centre's
 Voronoi cell bounded and equal to its clipped cell, so one scipy Voronoi call does all of them.
 Centres on (or within round-off of) a face would coincide with their own mirror, so those few cells

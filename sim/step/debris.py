@@ -17,7 +17,7 @@ The model (`sim.scene.DebrisSpec` documents every constant):
   element's Voronoi cell scaled by size / 2r. It starts inside its element with the element's
   velocity plus a random direction at the speed that gives the pieces `kinetic_fraction` of E,
   and a random spin.
-- *Motion.* Ballistic under `State.gravity` (exact for constant gravity), sub-stepped at
+- *Motion.* Ballistic under `Control.gravity` (exact for constant gravity), sub-stepped at
   `time_step_s`; a floor impact reverses the normal speed times the restitution and takes a
   Coulomb friction impulse off the tangential one; a piece whose bounce falls below `REST_SPEED`
   lies on the floor and slides to a stop under friction. Debris do not act on the elements.
@@ -36,7 +36,6 @@ import numpy as np
 import taichi as ti
 
 from sim.step.quat import quat_from_rotvec, quat_mul
-from sim.step.state import State
 
 REST_SPEED = 0.05   # m/s: a bounce slower than this ends in lying on the floor
 FALL_LIMIT = 50.0   # m below the floor (or the wall) at which a falling piece is retired
@@ -82,13 +81,24 @@ def _friction_factor(v, dv):
 
 
 @ti.data_oriented
-class _Constants:
-    """The spec's values as attributes kernels can read as compile-time constants."""
+class DebrisParams:
+    """The spec's numbers as 0-D fields (read as `sp.name[None]`): another spec reuses the kernel."""
 
     def __init__(self, spec):
         import dataclasses
-        for f in dataclasses.fields(spec):
-            setattr(self, f.name, getattr(spec, f.name))
+        self.names = [f.name for f in dataclasses.fields(spec) if isinstance(getattr(spec, f.name), (int, float))
+                      and not isinstance(getattr(spec, f.name), bool) and f.name != "max_pieces"]
+        for name in self.names:
+            setattr(self, name, ti.field(ti.i32 if isinstance(getattr(spec, name), int) else float, ()))
+        for name in ("diameter", "floor_y", "retire_y"):
+            setattr(self, name, ti.field(float, ()))
+        self.seed = ti.field(ti.u32, ())
+
+    def assign(self, spec, **extra):
+        for name in self.names:
+            getattr(self, name)[None] = getattr(spec, name)
+        for name, value in extra.items():
+            getattr(self, name)[None] = value
 
 
 @ti.data_oriented
@@ -99,17 +109,11 @@ class Debris:
     (whose cell it copies), `alive`; `vel`, `omega`, `resting`; `count[None]` pieces ever shed.
     """
 
-    def __init__(self, state: State, spec, seed: int = 0):
-        md = state.model
-        self.state, self.spec = state, spec
-        self.consts = _Constants(spec)
-        self.n, self.m, self.cap = state.n_elements, state.n_bonds, int(spec.max_pieces)
-        self.diameter = 2.0 * md.elem_radius
-        floor = md.scene.floor
-        self.floor_on = floor.enabled
-        self.floor_y = floor.height_m
-        self.retire_y = (floor.height_m if floor.enabled else float(md.elem_pos0[:, 1].min())) - FALL_LIMIT
-        self.seed = int(seed) & 0xFFFFFFFF
+    def __init__(self, model_fields, state, control, n_elements: int, max_pieces: int, floor_on: bool):
+        """Fields and kernel for one workspace (`sim.step.workspace`); `configure` sets a run's spec."""
+        self.model, self.state, self.control = model_fields, state, control
+        self.n, self.cap, self.floor_on = n_elements, int(max_pieces), bool(floor_on)
+        self.sp = None
         cap, n = self.cap, self.n
         self.pos = ti.Vector.field(3, float, cap)
         self.vel = ti.Vector.field(3, float, cap)
@@ -125,6 +129,16 @@ class Debris:
         self.events = ti.field(ti.i32, ())
         self.window = ti.Vector.field(3, float, ())  # (t_prev, t_now, sub-step) of the current advance, s
         self.last_time = 0.0
+
+    def configure(self, model, spec, seed: int = 0):
+        """A run's debris settings and model (element size, floor) as run-time values; empty slots."""
+        if self.sp is None:
+            self.sp = DebrisParams(spec)
+        self.spec = spec
+        floor = model.scene.floor
+        retire_y = (floor.height_m if floor.enabled else float(model.elem_pos0[:, 1].min())) - FALL_LIMIT
+        self.sp.assign(spec, diameter=2.0 * model.elem_radius, floor_y=floor.height_m, retire_y=retire_y,
+                       seed=int(seed) & 0xFFFFFFFF)
         self.reset()
 
     def reset(self):
@@ -179,11 +193,11 @@ class Debris:
 
     @ti.func
     def _gather(self, t_prev, t_now):
-        s = self.state
+        s, md = self.state, self.model
         for i in range(self.n):  # each element sums its own bonds: no atomics, thread-order free
             released = 0.0
-            for e in range(s.adj_offset[i], s.adj_offset[i + 1]):
-                m = s.adj_bond[e]
+            for e in range(md.adj_offset[i], md.adj_offset[i + 1]):
+                m = md.adj_bond[e]
                 t = s.bond_broken_time[m]
                 if t > t_prev and t <= t_now:
                     released += 0.5 * s.bond_break_energy[m]
@@ -198,39 +212,40 @@ class Debris:
 
     @ti.func
     def _emit(self):
-        sp = self.consts
+        sp = self.sp
         s = self.state
-        e_th, d = sp.energy_threshold_j, self.diameter
+        e_th, d = sp.energy_threshold_j[None], sp.diameter[None]
+        pieces = sp.pieces_per_event[None]
         ti.loop_config(serialize=True)  # slots are handed out in element order: repeatable
         for i in range(self.n):
             energy = self._delivered(i)
-            if energy >= e_th and self.elem_events[i] < sp.max_events_per_element:
-                key = _hash(ti.u32(self.seed) ^ _hash(ti.u32(i) * ti.u32(0x27D4EB2F) + ti.u32(self.elem_events[i])))
-                d_c = ti.max(sp.characteristic_size_fraction * d * (e_th / energy) ** sp.size_energy_exponent,
-                             sp.min_size_fraction * d)
+            if energy >= e_th and self.elem_events[i] < sp.max_events_per_element[None]:
+                key = _hash(sp.seed[None] ^ _hash(ti.u32(i) * ti.u32(0x27D4EB2F) + ti.u32(self.elem_events[i])))
+                d_c = ti.max(sp.characteristic_size_fraction[None] * d * (e_th / energy) ** sp.size_energy_exponent[None],
+                             sp.min_size_fraction[None] * d)
                 first = self.count[None]
                 volume = 0.0
-                for k in range(sp.pieces_per_event):  # Rosin-Rammler sizes by inverting its CDF
+                for k in range(pieces):  # Rosin-Rammler sizes by inverting its CDF
                     u = _uniform(key, 8 * k)
-                    size = d_c * (-ti.log(1.0 - u)) ** (1.0 / sp.rosin_rammler_shape)
-                    size = ti.min(ti.max(size, sp.min_size_fraction * d), d)  # no chip larger than its element
+                    size = d_c * (-ti.log(1.0 - u)) ** (1.0 / sp.rosin_rammler_shape[None])
+                    size = ti.min(ti.max(size, sp.min_size_fraction[None] * d), d)  # no chip larger than its element
                     slot = (first + k) % self.cap
                     self.scale[slot] = size / d
                     volume += size ** 3
                 # the pieces share kinetic_fraction x E: one speed for all, from their total mass
-                density = 1.0 / (s.elem_inv_mass[i] * d ** 3)  # the element's mass per d^3
-                speed = ti.min(sp.max_speed_m_s, ti.sqrt(2.0 * sp.kinetic_fraction * energy / (density * volume)))
-                for k in range(sp.pieces_per_event):
+                density = 1.0 / (self.model.elem_inv_mass[i] * d ** 3)  # the element's mass per d^3
+                speed = ti.min(sp.max_speed_m_s[None], ti.sqrt(2.0 * sp.kinetic_fraction[None] * energy / (density * volume)))
+                for k in range(pieces):
                     slot = (first + k) % self.cap
                     r_off = 0.5 * (0.5 * d) * _uniform(key, 8 * k + 1)
                     self.pos[slot] = s.elem_pos[i] + r_off * _unit_vector(key, 8 * k + 2)
                     self.vel[slot] = s.elem_vel[i] + speed * _unit_vector(key, 8 * k + 4)
-                    self.omega[slot] = sp.max_spin_rad_s * _uniform(key, 8 * k + 6) * _unit_vector(key, 8 * k + 7)
+                    self.omega[slot] = sp.max_spin_rad_s[None] * _uniform(key, 8 * k + 6) * _unit_vector(key, 8 * k + 7)
                     self.quat[slot] = s.elem_quat[i]
                     self.owner[slot] = i
                     self.alive[slot] = 1
                     self.resting[slot] = 0
-                self.count[None] = first + sp.pieces_per_event
+                self.count[None] = first + pieces
                 self.events[None] += 1
                 self.elem_events[i] += 1
                 self.elem_energy[i] = 0.0
@@ -238,21 +253,22 @@ class Debris:
 
     @ti.func
     def _substep(self, d, h):
-        sp = self.consts
-        g = self.state.gravity[None]
+        sp = self.sp
+        g = self.control.gravity[None]
+        floor_y, e, mu = sp.floor_y[None], sp.restitution[None], sp.friction_coefficient[None]
         x, v = self.pos[d], self.vel[d]
         if self.resting[d] == 0:
             x += v * h + 0.5 * g * h * h  # exact for constant gravity
             v += g * h
             self.quat[d] = quat_mul(quat_from_rotvec(self.omega[d] * h), self.quat[d]).normalized()
-        rc = CONTACT_RADIUS * 0.5 * self.diameter * self.scale[d]
+        rc = CONTACT_RADIUS * 0.5 * sp.diameter[None] * self.scale[d]
         if ti.static(self.floor_on):
-            if x[1] - rc < self.floor_y:
-                x[1] = self.floor_y + rc
+            if x[1] - rc < floor_y:
+                x[1] = floor_y + rc
                 if v[1] < 0.0:  # an impact: restitution on the normal speed, Coulomb impulse on the rest
                     vn = -v[1]
-                    v[1] = sp.restitution * vn
-                    f = _friction_factor(v, sp.friction_coefficient * (1.0 + sp.restitution) * vn)
+                    v[1] = e * vn
+                    f = _friction_factor(v, mu * (1.0 + e) * vn)
                     v[0], v[2] = f * v[0], f * v[2]
                     self.omega[d] *= 0.5
                     if v[1] < REST_SPEED:
@@ -260,10 +276,10 @@ class Debris:
                         self.resting[d] = 1
             if self.resting[d]:  # lying on the floor: slides to a stop, stops spinning
                 v[1] = 0.0
-                f = _friction_factor(v, sp.friction_coefficient * ti.abs(g[1]) * h)
+                f = _friction_factor(v, mu * ti.abs(g[1]) * h)
                 v[0], v[2] = f * v[0], f * v[2]
                 self.omega[d] = ti.Vector([0.0, 0.0, 0.0])
                 x += v * h
-        if x[1] < self.retire_y:
+        if x[1] < sp.retire_y[None]:
             self.alive[d] = 0
         self.pos[d], self.vel[d] = x, v

@@ -1,0 +1,61 @@
+"""Control: what the user sets while a simulation runs, as Taichi fields the kernels read.
+
+Gravity, breaking on/off, the settling drag, sleeping on/off, every bond's strength p_i and level
+h_i and every anchor's strength (the grouping writes them: `Simulation.regroup`), and when each
+ball slot launches (balls fired). Changing any of these never recompiles a kernel or moves an
+element; tell the solver `notify_changed(...)` where the docstring of a setter says so.
+"""
+from __future__ import annotations
+
+import numpy as np
+import taichi as ti
+
+from sim.build.model import shot_arrays
+from sim.step.state import np_float
+
+
+@ti.data_oriented
+class Control:
+    def __init__(self, n_elements: int, bond_capacity: int, n_balls: int):
+        self.gravity = ti.Vector.field(3, float, ())      # m/s^2
+        self.breaking_enabled = ti.field(ti.i32, ())      # 0 while settling
+        self.drag_per_s = ti.field(float, ())             # velocity damping, 1/s, only while settling
+        self.sleep_enabled = ti.field(ti.i32, ())         # 0 while settling
+        self.bond_strength = ti.field(float, bond_capacity)   # p_i, scales the three breaking limits
+        self.bond_level = ti.field(ti.i32, bond_capacity)     # h_i of the grouping
+        self.elem_anchor_strength = ti.field(float, n_elements)  # p of each anchor
+        self.ball_launch_time = ti.field(float, n_balls)  # s; inf: never (an empty slot)
+        self.bond_capacity = bond_capacity
+        self.debris_feed_on = False  # compile-time choice of the step kernel: record contact energies
+        self.shots_used = 0          # ball slots used (the scene's shots, then fired balls)
+
+    def reset(self, scene):
+        """The scene's gravity and shots, breaking and sleeping on, no drag. Strengths are kept."""
+        self.gravity[None] = list(map(float, scene.sim.gravity_m_s2))
+        self.breaking_enabled[None] = 1
+        self.drag_per_s[None] = 0.0
+        self.sleep_enabled[None] = 1
+        self.ball_launch_time.from_numpy(shot_arrays(scene)["launch_time"].astype(np_float()))
+        self.shots_used = len(scene.shots)
+
+    def set_strengths(self, strength: np.ndarray, level: np.ndarray | None = None,
+                      anchor_strength: np.ndarray | None = None):
+        """New p_i (and levels, and anchor strengths); padding slots past the bonds get p = 1."""
+        f = np_float()
+        if anchor_strength is not None:
+            self.elem_anchor_strength.from_numpy(np.asarray(anchor_strength, dtype=f))
+        self.bond_strength.from_numpy(_padded(strength, self.bond_capacity, 1.0, f))
+        if level is not None:
+            self.bond_level.from_numpy(_padded(level, self.bond_capacity, 0, np.int32))
+
+    def strengths(self, n_bonds: int):
+        """(p_i, h_i, anchor p) as numpy arrays, without the padding slots."""
+        return (self.bond_strength.to_numpy()[:n_bonds], self.bond_level.to_numpy()[:n_bonds],
+                self.elem_anchor_strength.to_numpy())
+
+
+def _padded(values, length: int, fill, dtype) -> np.ndarray:
+    out = np.full(length, fill, dtype=dtype)
+    values = np.asarray(values, dtype=dtype)
+    out[: len(values)] = values
+    return out

@@ -1,0 +1,156 @@
+"""The Model on the device: what does not change during a run, as Taichi fields (mjModel / Warp Model).
+
+Per element: inverse mass and inertia, its bonds (adjacency) and its anchor point; per bond: the
+two ends, the body-frame attachment vectors and the rest length; the breaking reference (the
+settled wall's strains and directions, `sim.step.settle`); and every physical constant of the
+scene as a run-time value (`Params`), so a second simulation with another material, floor, time
+step or element size reuses the compiled kernels.
+"""
+from __future__ import annotations
+
+import numpy as np
+import taichi as ti
+
+from sim.build.model import Model
+from sim.step.state import np_float
+
+# name: (dtype, unit and meaning); filled from the scene by `Params.from_scene`
+PARAMS = {
+    "dt": (float, "s, time step"),
+    "elem_radius": (float, "m, element radius r"),
+    "skin": (float, "m, neighbour-list skin beyond contact range"),
+    "list_reach": (float, "m, 2 r + skin: how far a neighbour list reaches"),
+    "cell_size": (float, "m, hashed-grid cell edge (= list_reach)"),
+    "k_c": (float, "N/m, contact normal stiffness"),
+    "eta_cn": (float, "N s/m, contact normal damping"),
+    "eta_ct": (float, "N s/m, contact tangential damping"),
+    "mu": (float, "contact friction coefficient"),
+    "k_b": (float, "N/m, bond (gap spring) stiffness"),
+    "k_t": (float, "N m/rad, bond twist stiffness"),
+    "eta_b": (float, "N s/m, bond damping"),
+    "eps_break": (float, "bond breaking strain at p = 1"),
+    "bend_break": (float, "rad, bond breaking bend angle at p = 1"),
+    "twist_break": (float, "rad, bond breaking twist angle at p = 1"),
+    "local_damping": (float, "Cundall local damping coefficient alpha"),
+    "anchor_break": (float, "m, anchor breaking distance at p = 1"),
+    "floor_y": (float, "m, floor height"),
+    "k_f": (float, "N/m, floor stiffness"),
+    "eta_fn": (float, "N s/m, floor normal damping"),
+    "eta_ft": (float, "N s/m, floor tangential damping"),
+    "mu_f": (float, "floor friction coefficient"),
+    "sleep_speed": (float, "m/s, below this an element counts as still"),
+    "sleep_steps": (ti.i32, "still steps before an element sleeps"),
+    "wake_load": (float, "fraction of its breaking limit at which a bond wakes a sleeping end"),
+    "compact_fraction": (float, "broken fraction of the bond loop that triggers compaction"),
+    "n_bonds": (ti.i32, "bonds of the model (slots past it are padding)"),
+}
+
+
+def param_values(scene, elem_radius: float, n_bonds: int) -> dict:
+    """The scene's constants under the kernels' names (`PARAMS`)."""
+    mat, floor, s = scene.material, scene.floor, scene.sim
+    skin = s.neighbour_skin_radii * elem_radius
+    reach = 2.0 * elem_radius + skin
+    wall = scene.wall
+    return {
+        "dt": scene.dt, "elem_radius": elem_radius, "skin": skin, "list_reach": reach, "cell_size": reach,
+        "k_c": mat.contact_stiffness_n_m, "eta_cn": mat.contact_damping_normal_n_s_m,
+        "eta_ct": mat.contact_damping_tangential_n_s_m, "mu": mat.friction_coefficient,
+        "k_b": mat.bond_stiffness_n_m, "k_t": mat.bond_twist_stiffness_n_m_rad, "eta_b": mat.bond_damping_n_s_m,
+        "eps_break": mat.bond_break_strain, "bend_break": mat.bond_break_bend_rad,
+        "twist_break": mat.bond_break_twist_rad, "local_damping": mat.local_damping,
+        # an anchor lets go when its element has moved this far from the settled wall
+        "anchor_break": mat.bond_break_strain * reach * (wall.anchor_strength if wall else 1.0),
+        "floor_y": floor.height_m, "k_f": floor.stiffness_n_m, "eta_fn": floor.damping_normal_n_s_m,
+        "eta_ft": floor.damping_tangential_n_s_m, "mu_f": floor.friction_coefficient,
+        "sleep_speed": s.sleep_speed_m_s, "sleep_steps": max(1, round(s.sleep_after_s / scene.dt)),
+        "wake_load": s.sleep_wake_load, "compact_fraction": s.bond_compaction, "n_bonds": n_bonds,
+    }
+
+
+@ti.data_oriented
+class Params:
+    """The run-time constants of `PARAMS`, one 0-D field each (read as `params.k_c[None]`)."""
+
+    def __init__(self):
+        for name, (dtype, _doc) in PARAMS.items():
+            setattr(self, name, ti.field(dtype, ()))
+
+    def assign(self, values: dict):
+        for name, value in values.items():
+            getattr(self, name)[None] = value
+
+    def to_dict(self) -> dict:
+        return {name: getattr(self, name)[None] for name in PARAMS}
+
+
+@ti.data_oriented
+class ModelFields:
+    def __init__(self, n_elements: int, bond_capacity: int):
+        n, mb = n_elements, bond_capacity
+        self.n_elements, self.bond_capacity = n, mb
+        self.params = Params()
+        self.elem_inv_mass = ti.field(float, n)
+        self.elem_inv_inertia = ti.field(float, n)
+        self.bond_pairs = ti.Vector.field(2, ti.i32, mb)
+        self.bond_attach_a = ti.Vector.field(3, float, mb)
+        self.bond_attach_b = ti.Vector.field(3, float, mb)
+        self.bond_rest_length = ti.field(float, mb)
+        # each element's bonds: adj_bond[adj_offset[i]:adj_offset[i + 1]], adj_side 0 = first end
+        self.adj_offset = ti.field(ti.i32, n + 1)
+        self.adj_bond = ti.field(ti.i32, 2 * mb)
+        self.adj_side = ti.field(ti.i32, 2 * mb)
+        self.elem_anchor_point = ti.Vector.field(3, float, n)
+        # breaking reference (sim.step.settle): bond strain, body-frame directions and twist, and
+        # the anchors' positions, of the settled wall
+        self.bond_ref_strain = ti.field(float, mb)
+        self.bond_ref_dir_a = ti.Vector.field(3, float, mb)
+        self.bond_ref_dir_b = ti.Vector.field(3, float, mb)
+        self.bond_ref_twist = ti.field(float, mb)
+        self.elem_anchor_ref = ti.Vector.field(3, float, n)
+
+    def upload(self, model: Model):
+        """Write a model of these sizes (its bonds padded to the capacity) and its constants."""
+        f, mb, m = np_float(), self.bond_capacity, model.n_bonds
+        self.params.assign(param_values(model.scene, model.elem_radius, m))
+        self.elem_inv_mass.from_numpy((1.0 / model.elem_mass).astype(f))
+        self.elem_inv_inertia.from_numpy((1.0 / model.elem_inertia).astype(f))
+        self.bond_pairs.from_numpy(_pad(model.bond_pairs.reshape(-1, 2), mb, np.int32))
+        attach = model.bond_attach.reshape(-1, 2, 3)
+        self.bond_attach_a.from_numpy(_pad(attach[:, 0], mb, f))
+        self.bond_attach_b.from_numpy(_pad(attach[:, 1], mb, f))
+        self.bond_rest_length.from_numpy(_pad(model.bond_rest_length, mb, f))
+        offset, bond, side = model.adjacency
+        self.adj_offset.from_numpy(offset.astype(np.int32))
+        self.adj_bond.from_numpy(_pad(bond, 2 * mb, np.int32))
+        self.adj_side.from_numpy(_pad(side, 2 * mb, np.int32))
+        self.elem_anchor_point.from_numpy(model.elem_pos0.astype(f))
+        self.clear_reference(model)
+
+    def clear_reference(self, model: Model):
+        """The packing as the breaking reference (no settling): zero strain and twist."""
+        f, mb = np_float(), self.bond_capacity
+        attach = np.zeros((mb, 2, 3), f)
+        attach[: model.n_bonds] = model.bond_attach.reshape(-1, 2, 3)
+        self.bond_ref_strain.fill(0.0)
+        self.bond_ref_dir_a.from_numpy(attach[:, 0].copy())
+        self.bond_ref_dir_b.from_numpy(attach[:, 1].copy())
+        self.bond_ref_twist.fill(0.0)
+        self.elem_anchor_ref.from_numpy(model.elem_pos0.astype(f))
+
+    REFERENCE = ("bond_ref_strain", "bond_ref_dir_a", "bond_ref_dir_b", "bond_ref_twist", "elem_anchor_ref")
+
+    def save_reference(self) -> dict:
+        return {name: getattr(self, name).to_numpy() for name in self.REFERENCE}
+
+    def load_reference(self, saved: dict):
+        for name in self.REFERENCE:
+            getattr(self, name).from_numpy(saved[name])
+
+
+def _pad(values, length: int, dtype) -> np.ndarray:
+    """values along axis 0, zero-padded to length (the padding slots of a bond capacity)."""
+    values = np.asarray(values, dtype)
+    out = np.zeros((length,) + values.shape[1:], dtype)
+    out[: len(values)] = values
+    return out

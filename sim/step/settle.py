@@ -1,0 +1,51 @@
+"""Settling: let a wall come to rest under its own weight before t = 0.
+
+The wall starts from the static solution of its bonds and anchors under gravity
+(`sim.step.equilibrium`), then steps with breaking off, sleeping off and a velocity drag, so what
+is left of the packing's stresses dies out; that rest state becomes t = 0 and the reference that
+breaking is measured from (so a weak bond is not broken by the load it carried when the wall
+stood). Balls stay out of it. Returns the settled pose (what a reset goes back to).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from sim.build.model import Model
+from sim.step.control import Control
+from sim.step.solver import Solver
+from sim.step.state import State, np_float
+
+
+def settle(model: Model, state: State, control: Control, solver: Solver) -> dict | None:
+    """Settle the wall in place; returns `state.save_pose()` of the settled wall, or None when the
+    scene has no wall or no settling (then the packing is the reference)."""
+    wall, scene = model.scene.wall, model.scene
+    if wall is None or wall.settle_s <= 0:
+        return None
+    if model.n_bonds and len(model.anchor_elem):  # start from the static solution
+        from sim.step.equilibrium import rotvec_to_quat, static_equilibrium
+        u, theta = static_equilibrium(model, scene.sim.gravity_m_s2)
+        state.elem_pos.from_numpy((model.elem_pos0 + u).astype(np_float()))
+        state.elem_quat.from_numpy(rotvec_to_quat(theta).astype(np_float()))
+    launch = control.ball_launch_time.to_numpy()
+    control.ball_launch_time.fill(np.inf)  # no ball flies while the wall settles
+    control.breaking_enabled[None], control.drag_per_s[None], control.sleep_enabled[None] = 0, wall.settle_drag_per_s, 0
+    solver.notify_changed("positions")
+    solver.step(max(1, round(wall.settle_s / scene.dt)))
+    state.elem_vel.fill(0.0)
+    state.elem_omega.fill(0.0)
+    solver.capture_reference()
+    control.breaking_enabled[None], control.drag_per_s[None], control.sleep_enabled[None] = 1, 0.0, 1
+    control.ball_launch_time.from_numpy(launch)
+    state.time[None], state.step_index[None], state.steps = 0.0, 0, 0
+    return state.save_pose()
+
+
+def start_at_rest(scene, state: State, solver: Solver):
+    """The settled wall is at rest (at equilibrium, velocities zeroed): with sleeping on it starts
+    asleep and wakes where it is disturbed."""
+    solver.notify_changed("velocities")
+    if scene.sim.sleep:
+        state.elem_awake.fill(0)
+        state.elem_force.fill(0.0)
+        state.elem_torque.fill(0.0)
