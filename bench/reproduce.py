@@ -1,4 +1,4 @@
-"""Reproduce the paper's claims (METHOD.md section 7) with numbers and pictures; writes
+"""Reproduce the paper's claims (docs/method.md §13) with numbers and pictures; writes
 bench/results/reproduction.json, docs/img/repro_*.png and docs/reproduction.md.
 
     python bench/reproduce.py [--seeds 1 2 3 4 5] [--jobs 2] [--frames N] [--rerun TEXT]

@@ -2,7 +2,7 @@
 
 Hand-made graphs with the levels worked out in the comments, invariants on random 3-D Delaunay
 graphs, and the fast implementation checked against `reference_levels` below: a literal,
-slow reading of METHOD.md sections 4-5 (clusters rebuilt by union-find at every level, bonds
+slow reading of docs/method.md §8 and §10 (clusters rebuilt by union-find at every level, bonds
 visited one by one).
 """
 import time

@@ -1,6 +1,6 @@
 """Hierarchical grouping of the gap springs and the per-bond strength it gives (paper 3.2, section 4).
 
-Pure numpy/scipy; no Taichi here. METHOD.md sections 4 and 5 state the method; this module fixes
+Pure numpy/scipy; no Taichi here. docs/method.md §8 and §10 state the method; this module fixes
 every rule that the paper leaves open, so the result is unique for any input:
 
 * **Visiting order.** Bonds are visited from shortest to longest, ties by bond index (the order of
@@ -12,7 +12,7 @@ every rule that the paper leaves open, so the result is unique for any input:
   through the bonds of levels < h. Among the still-unassigned bonds, in the visiting order:
 
   - a bond whose two elements already share a cluster takes level h (the "first free level" of
-    METHOD.md 5.2: it can be given no lower level, and h is the level being built). Without a map
+    docs/method.md §10, rule 3: it can be given no lower level, and h is the level being built). Without a map
     this only happens to duplicate bonds; with a map it happens to a brittle bond whose two ends lie
     in the same hard piece;
   - a bond joining clusters A != B, neither of which has been matched at this level, matches A with
@@ -21,7 +21,7 @@ every rule that the paper leaves open, so the result is unique for any input:
 
   The first inter-cluster bond of a level always matches, so every level assigns at least one bond
   and the loop ends with every bond at a level >= 0.
-* **With a map** (`hard` has at least one True entry, METHOD.md section 5): every hard bond is level
+* **With a map** (`hard` has at least one True entry, docs/method.md §10): every hard bond is level
   0; their connected pieces (plus every other element on its own) are the clusters for level 1, and
   the remaining bonds are grouped from level 1 up by the level-h rule above (so a level-1 bond may
   be the second, third... bond between two hard pieces: they are grouped as clusters, not as
@@ -172,7 +172,7 @@ def _greedy_match(ca: np.ndarray, cb: np.ndarray, n_clusters: int) -> np.ndarray
 
 
 def bond_levels(bond_pairs, bond_lengths, n_elements, hard=None) -> np.ndarray:
-    """Hierarchy level h_i >= 0 of every bond (paper 3.2 and section 4; METHOD.md sections 4-5).
+    """Hierarchy level h_i >= 0 of every bond (paper 3.2 and section 4; docs/method.md §8 and §10).
 
     bond_pairs: (M, 2) integer element indices (in 0..n_elements-1, no bond from an element to
     itself); bond_lengths: (M,) finite, >= 0 (the rest lengths); hard: None, or an (M,) boolean
@@ -236,7 +236,7 @@ def bond_levels(bond_pairs, bond_lengths, n_elements, hard=None) -> np.ndarray:
 
 
 def strength_from_levels(levels, p0: float = 1.0, pH: float = 0.001, n: float = 30.0) -> np.ndarray:
-    """Strength coefficient of each bond from its level (paper eq. 1, figure 3).
+    """Strength coefficient of each bond from its level (paper eq. 1, figure 3; docs/method.md §9).
 
     p_i = p0 + (pH - p0) * (h_i / H)^n with H = levels.max(): level 0 gets p0 (hardest), level H
     gets pH. If H == 0 (one level, or no bonds) every bond gets p0. p0 and pH must be finite and
@@ -280,7 +280,8 @@ def hops_from(seeds, bond_pairs, n_elements, limit: int) -> np.ndarray:
 
 def shape_levels(bond_pairs, bond_lengths, n_elements, hard_elements, piece_level: int = 6,
                  ring_level: int = 2) -> np.ndarray:
-    """Levels of the "shape" grouping (`fracture.grouping = "shape"`; docs/fracture.md has a worked example).
+    """Levels of the "shape" grouping (`fracture.grouping = "shape"`; docs/method.md §14 says how it departs
+    from the paper, docs/fracture.md has a worked example and the measurements behind it).
 
     The paper's map rule (`bond_levels` with the hard bonds at level 0) puts the hard shape's
     outline at the lowest levels (0-1 on the silhouette), which eq. 1 with n = 30 leaves as strong as

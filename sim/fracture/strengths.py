@@ -1,6 +1,6 @@
 """Controlled fracture: from a scene's [fracture] settings (map, strategy, p0/pH/n) to bond strengths.
 
-Strategies (METHOD.md sections 3-5, and the paper's two baselines):
+Strategies (docs/method.md §8-§10, and the paper's two baselines, §11):
 - `hierarchical`: bonds grouped into levels, p_i = p0 + (pH - p0) (h_i / H)^n (eq. 1). Under a
   map, `fracture.grouping` picks the rule: `shape` (sim.fracture.grouping.shape_levels: the shape at level
   0, its outline and the cracks between brittle pieces at the top level; anchors of brittle

@@ -16,7 +16,8 @@ the file and the key (exit code 2). SI units throughout. Any key can be overridd
 with `--set section.key=value` (TOML syntax for the value: `--set sim.frames=30`,
 `--set shots[0].velocity_m_s=[0,0,-20]`, `--set sim.arch=vulkan`).
 
-The same scene can be built in Python:
+The method these keys parametrise (the paper's equations and where Shatterbox departs from it) is
+[method.md](method.md). The same scene can be built in Python:
 
 ```python
 from sim import Scene, WallSpec, Shot, Simulation
@@ -38,10 +39,11 @@ so nothing starts pressed into the floor.
 The wall stands on the floor and is tied to it: every element whose centre lies within
 `wall.anchor_height_m` of the bottom is held at its initial point by a breakable zero-length gap
 spring (stiffness `material.bond_stiffness_n_m`), the wall's foundation. An anchor breaks when its
-element moves more than `bond_break_strain x (2r + skin) x anchor_strength x p` away, p being 1 except
-under a map with the shape grouping, where the foundation follows the map: p0 under the shape, pH
-under the brittle region (whose pieces then fall away freely). Set `anchor_height_m = 0`
-for a free-standing wall (a 1 m tall, 8 cm deep wall of these soft bonds then slowly topples).
+element moves more than `bond_break_strain x (2r + skin) x anchor_strength x p` away from where it
+stood at t = 0 (the settled wall), p being 1 except under a map with the shape grouping, where the
+foundation follows the map: p0 under the shape, pH under the brittle region (whose pieces then
+fall away freely). Set `anchor_height_m = 0` for a free-standing wall (a 1 m tall, 8 cm deep wall
+of these soft bonds then slowly topples).
 
 ## Bonds
 
@@ -50,10 +52,12 @@ becomes a gap spring, except edges longer than `bonds.max_length_factor x 2r`: t
 wide enough for another element and are almost all hull slivers lying along the wall's faces. A
 bond's spring joins two attachment points fixed in the two elements' body frames, both at the bond
 midpoint at rest, so it restores length and direction; a torsional spring restores twist. A bond
-breaks for good when its strain `|l - l0| / l0`, its bend angle (between the rest and the current
-bond direction in either element's body frame) or its twist angle (about the bond axis) exceeds the
-material threshold times the bond's strength coefficient `p_i` (checked in that order; the
-summary's `broken_by` counts which).
+breaks for good when the change of its strain `(l - l0) / l0`, its bend angle (between its t = 0
+direction and its current one, in either element's body frame) or the change of its twist angle (about
+the bond axis) exceeds the material threshold times the bond's strength coefficient `p_i` (checked
+in that order; the summary's `broken_by` counts which). All three are measured from the wall at
+t = 0, settled under its own weight (`wall.settle_s`), so a bond breaks on what a hit adds to the
+load it already carries. Force laws and breaking: [method.md](method.md) §3-§5.
 
 ## Explicit elements
 
@@ -66,7 +70,10 @@ written.
 
 `sim.dt_s` is rounded down so that one frame (`1 / sim.frame_rate_hz`) is a whole number of steps;
 the summary reports the `dt` used and `stable_dt_estimate_s`, the engine's bound `2 / omega_max`
-from the stiffest element's summed springs (a warning is printed when dt exceeds it).
+from the stiffest element's summed springs. A dt above the bound is refused: making the
+`Simulation` raises a SceneError naming `sim.dt_s` and the bound (`shatterbox run` exits with code
+2), unless `sim.allow_unstable_dt = true`, which runs it anyway (for stability benchmarks; a run
+that blows up is then stopped by the per-frame health check).
 
 ## Keys
 """

@@ -35,13 +35,13 @@ def param(default, unit: str, doc: str, lo=None, hi=None, lo_open=False, choices
 
 @dataclass
 class WallSpec:
-    """A box filled with randomly packed, bonded elements (the paper's wall, section 5)."""
+    """A box filled with randomly packed, bonded elements (the paper's wall, section 5; docs/method.md §2)."""
     size_m: tuple = param((1.0, 1.0, 0.08), "m", "wall width (x), height (y), depth (z); paper: 1.0 x 1.0 x 0.08", lo=0.0, lo_open=True)
     base_center_m: tuple = param((0.0, 0.0, 0.0), "m", "centre of the wall's bottom face; the wall spans y from here upwards")
     elements: int = param(2048, "", "number of elements to pack into the wall; paper: 2048", lo=1, hi=5_000_000)
     element_radius_m: float = param(0.017, "m", "radius r of every element; paper: 0.017", lo=0.0, lo_open=True)
     anchor_height_m: float = param(0.05, "m", "elements whose centre lies within this height of the wall's bottom are tied to their initial point by a breakable gap spring (the wall's foundation: a free-standing 1 m x 0.08 m wall of soft bonds topples by itself); 0: free-standing on the floor", lo=0.0)
-    anchor_strength: float = param(10.0, "", "strength coefficient of the anchor springs: they break when an element moves more than bond_break_strain x 2r x this from its initial point (a foundation far stronger than the mortar, so a hit breaks the wall rather than knocking it off the floor)", lo=0.0, lo_open=True)
+    anchor_strength: float = param(10.0, "", "strength coefficient of the anchor springs: an anchor breaks when its element has moved more than bond_break_strain x (2r + skin, skin = sim.neighbour_skin_radii x r) x this x p from where it stood at t = 0 (the settled wall), p being 1, or under a map with the shape grouping p0 below the shape and pH below the brittle region (a foundation far stronger than the mortar, so a hit breaks the wall rather than knocking it off the floor; docs/method.md §14)", lo=0.0, lo_open=True)
     settle_s: float = param(0.05, "s", "before t = 0 the wall is put in its static equilibrium under gravity (a sparse linear solve), settles for this long with breaking off and extra drag, and breaking is then measured from the settled state: a bond only breaks on what a hit adds to the weight it already carries (weak bonds, p_i ~ 0.001, would otherwise snap under the wall's own weight); 0: no settling", lo=0.0)
     settle_drag_per_s: float = param(100.0, "1/s", "velocity drag while settling (removes the settling oscillation)", lo=0.0)
     packing_iterations: int = param(2000, "", "maximum relaxation sweeps that push overlapping elements apart", lo=1)
@@ -59,7 +59,7 @@ class ElementsSpec:
 
 @dataclass
 class BondSpec:
-    """Gap springs: Delaunay edges of the element centres, or an explicit list."""
+    """Gap springs: Delaunay edges of the element centres, or an explicit list (docs/method.md §3)."""
     pairs: tuple = param((), "", "explicit bonds as [i, j] element index pairs; empty: Delaunay edges (wall) or none (explicit elements)", shape="pairs")
     strength: tuple = param((), "", "strength coefficient of each explicit pair, multiplying the p_i of the [fracture] strategy (default 1)", lo=0.0, lo_open=True, shape="scalars")
     delaunay: bool = param(True, "", "make bonds from the 3-D Delaunay edges of the element centres when no pairs are given")
@@ -68,7 +68,7 @@ class BondSpec:
 
 @dataclass
 class MaterialSpec:
-    """Elements' material: mass, contact law (paper eq. 4-6) and gap-spring law (eq. 7) with breaking."""
+    """Elements' material: mass, contact law (paper eq. 4-6) and gap-spring law (eq. 7) with breaking (docs/method.md §2-§5)."""
     density_kg_m3: float = param(2400.0, "kg/m^3", "density; an element's mass is density x (wall volume / element count), so the wall weighs what a solid wall would (explicit elements: density x sphere volume)", lo=0.0, lo_open=True)
     contact_stiffness_n_m: float = param(1.0e6, "N/m", "k^cn, normal contact spring between touching spheres (eq. 5); softened from real concrete for an interactive time step", lo=0.0)
     contact_damping_normal_n_s_m: float = param(60.0, "N s/m", "eta^cn, normal contact dashpot (eq. 5)", lo=0.0)
@@ -77,10 +77,10 @@ class MaterialSpec:
     bond_stiffness_n_m: float = param(1.0e6, "N/m", "k^p, gap spring between the two elements' bond attachment points (eq. 7); much softer than concrete for an interactive time step, stiff enough that the 1 m wall carries its own weight (at 2e5 N/m it buckles)", lo=0.0)
     bond_twist_stiffness_n_m_rad: float = param(150.0, "N m/rad", "torsional stiffness resisting relative twist about the bond axis", lo=0.0)
     bond_damping_n_s_m: float = param(10.0, "N s/m", "dashpot on the relative velocity of the attachment points (internal friction of the mortar)", lo=0.0)
-    bond_break_strain: float = param(0.01, "", "a bond breaks when |length - rest length| / rest length exceeds this x p_i", lo=0.0, lo_open=True)
-    bond_break_bend_rad: float = param(0.06, "rad", "a bond breaks when its bend angle (initial vs current bond direction in either element's body frame) exceeds this x p_i", lo=0.0, lo_open=True)
+    bond_break_strain: float = param(0.01, "", "a bond breaks when its strain (length - rest length) / rest length has changed by more than this x p_i since t = 0 (the settled wall, see wall.settle_s)", lo=0.0, lo_open=True)
+    bond_break_bend_rad: float = param(0.06, "rad", "a bond breaks when its bend angle (between its direction at t = 0 and now, in either element's body frame) exceeds this x p_i", lo=0.0, lo_open=True)
     local_damping: float = param(0.0, "", "Cundall's non-viscous local damping (as YADE's NewtonIntegrator damping): each component of the force an element's bonds and contacts exert on it (not its weight: free fall stays exact) is reduced by this x its magnitude against the element's motion, so every mode, down to a slow sway of a thin standing shape, loses the same fraction of its energy per cycle (bond dashpots barely touch modes far below a bond's own frequency); 0: none, energy is conserved", lo=0.0, hi=0.9)
-    bond_break_twist_rad: float = param(0.08, "rad", "a bond breaks when its twist angle about the bond axis exceeds this x p_i", lo=0.0, lo_open=True)
+    bond_break_twist_rad: float = param(0.08, "rad", "a bond breaks when its twist angle about the bond axis has changed by more than this x p_i since t = 0", lo=0.0, lo_open=True)
 
 
 @dataclass
@@ -106,7 +106,7 @@ class Shot:
 
 @dataclass
 class FractureSpec:
-    """Bond strengths: hierarchical grouping with a brittleness map (paper sections 3-5) or a baseline."""
+    """Bond strengths: hierarchical grouping with a brittleness map (paper sections 3-5) or a baseline (docs/method.md §8-§11)."""
     strategy: str = param("uniform", "", "hierarchical: the paper's grouping and eq. 1; uniform: every bond one strength (fig. 7b); binary: the map without hierarchy, hard p0 and brittle one weak value (fig. 8)", choices=("hierarchical", "uniform", "binary"))
     map: str = param("", "", "brittleness image (black = hard, white = brittle) on the wall's front face, its top at the wall's top; a relative path is taken from the scene file's folder; empty: no map")
     grouping: str = param("shape", "", "how the hierarchical strategy groups the bonds under a map: shape: the hard shape's bonds at level 0, the brittle region's hierarchy up to piece_level, its outline and the cracks between the pieces at the top level (docs/fracture.md); literal: the paper's rule as written (the map's hard bonds at level 0, every other bond in one hierarchy). Without a map both are the paper's hierarchy", choices=("shape", "literal"))
@@ -122,7 +122,7 @@ class FractureSpec:
 
 @dataclass
 class DebrisSpec:
-    """Fine debris (paper 3.1, METHOD.md section 2): visual chips shed by elements that take a hit.
+    """Fine debris (paper 3.1, docs/method.md §12): visual chips shed by elements that take a hit.
 
     When the spring energy delivered to an element (its peak contact spring energy in collisions
     plus half the stored energy of each of its bonds that breaks) reaches `energy_threshold_j`, it sheds
@@ -167,7 +167,7 @@ class CameraSpec:
 @dataclass
 class SimSpec:
     """Time stepping, backend and run length."""
-    dt_s: float = param(2.5e-5, "s", "requested time step; rounded down so a frame is a whole number of steps", lo=0.0, lo_open=True)
+    dt_s: float = param(2.5e-5, "s", "requested time step; rounded down so a frame is a whole number of steps; a step above the stability bound is refused (see allow_unstable_dt)", lo=0.0, lo_open=True)
     frame_rate_hz: float = param(60.0, "Hz", "frames per simulated second (trajectory and video frames)", lo=0.0, lo_open=True)
     frames: int = param(90, "", "frames to simulate when the command line does not say", lo=0)
     gravity_m_s2: tuple = param((0.0, -9.81, 0.0), "m/s^2", "gravitational acceleration")
