@@ -1,7 +1,8 @@
 """Shared fixtures: the Taichi backend each physics test runs on, and scene helpers.
 
-Physics tests take the module-scoped `arch` fixture, so pytest groups them per backend and Taichi
-is initialised once per backend and module. Vulkan runs on Debian's software Vulkan (lavapipe)
+Physics tests take the session-scoped `arch` fixture, so pytest runs every cpu test before every
+Vulkan test and Taichi is initialised once per backend: simulations of the same structure then
+share compiled kernels across test modules (sim/step/workspace.py). Vulkan runs on Debian's software Vulkan (lavapipe)
 where there is no GPU; set SHATTERBOX_REQUIRE_VULKAN=1 (CI does) to fail rather than skip when
 it is missing.
 """
@@ -30,7 +31,7 @@ def vulkan_available() -> bool:
 _VULKAN = None
 
 
-@pytest.fixture(scope="module", params=["cpu", "vulkan"])
+@pytest.fixture(scope="session", params=["cpu", "vulkan"])
 def arch(request):
     """Backend for physics tests: cpu (the scene's precision) and vulkan (f32)."""
     global _VULKAN

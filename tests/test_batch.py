@@ -1,11 +1,13 @@
 """`shatterbox batch`: a two-run sweep makes both videos, the contact sheet and the table; a failing
 run is reported and the other still finishes; Ctrl-C still writes the table of the runs done; bad
-batch files exit 2 naming the file and the key; sweeps expand into named runs.
+batch files exit 2 naming the file and the key; sweeps expand into named runs; the batch keys carry
+unit, range and doc metadata, values are checked against it and docs/batch.md's key tables are made from it.
 
 The rendering tests record the 120-element wall of tests/scenes/tiny_wall.toml for 3 frames at 160x120,
 every run in its own process (a few seconds each); they are skipped without offscreen rendering.
 """
 import csv
+import dataclasses
 import json
 import signal
 import subprocess
@@ -18,8 +20,10 @@ from conftest import ROOT, SCENES, require_offscreen
 from PIL import Image
 from test_record import read_video
 
+from app.commands.batch import docs as batch_docs
 from app.commands.batch import load_batch, report, run_batch
-from sim.scene import SceneError
+from app.commands.batch.spec import BatchSection, RecordSettings, RunSection
+from sim.scene import SceneError, SimSpec
 
 W, H, FRAMES = 160, 120, 3
 HEAD = f'[batch]\nname = "pair"\nframes = {FRAMES}\nfps = 30\nsize = "{W}x{H}"\n\n'
@@ -183,3 +187,68 @@ def test_bad_batch_file_exits_2(folder, text, key):
     assert proc.returncode == 2, proc.stderr
     assert str(path) in proc.stderr and key in proc.stderr and "Traceback" not in proc.stderr
     assert not (folder / "out").exists()  # nothing ran
+
+
+# --- the batch keys' metadata: values checked as scene values are, docs generated from it
+
+KEY_CLASSES = (BatchSection, RecordSettings, RunSection)
+
+
+@pytest.mark.parametrize("text, key, allowed", [
+    ('[batch]\nfps = -1\n' + RUN, "batch.fps", "-1.0 is out of range: must be > 0.0 Hz"),
+    ('[batch]\ncolumns = 0\n' + RUN, "batch.columns", "0 is out of range: must be >= 1"),
+    (RUN + 'seconds = 0\n', "runs[0].seconds", "0.0 is out of range: must be > 0.0 s"),
+    (RUN + 'sweep = {frames = [3, -1]}\n', "runs[0].sweep.frames[1]", "-1 is out of range: must be >= 0"),
+    ('[batch]\nprecision = "f16"\n' + RUN, "batch.precision", "'f16' is not one of 'f32', 'f64'"),
+])
+def test_out_of_range_value_names_the_file_the_key_and_the_range(folder, text, key, allowed):
+    path = write_batch(folder, text)
+    with pytest.raises(SceneError) as info:
+        load_batch(path)
+    assert str(info.value) == f"{path}: {key}: {allowed}" and info.value.key == key
+
+
+@pytest.mark.parametrize("text, key, expected", [
+    ('[batch]\nframes = "ten"\n' + RUN, "batch.frames", "expected a whole number, got 'ten'"),
+    ('[batch]\nframes = 2.5\n' + RUN, "batch.frames", "expected a whole number, got 2.5"),
+    ('[batch]\nfps = true\n' + RUN, "batch.fps", "expected a number, got True"),
+    ('[batch]\nout = 3\n' + RUN, "batch.out", "expected a string, got 3"),
+    (RUN + 'name = ""\n', "runs[0].name", "expected a non-empty string"),
+    ('[batch]\nsize = 320\n' + RUN, "batch.size", 'expected "WIDTHxHEIGHT" or [width, height], got 320'),
+])
+def test_wrong_type_names_the_file_and_the_key(folder, text, key, expected):
+    path = write_batch(folder, text)
+    with pytest.raises(SceneError) as info:
+        load_batch(path)
+    assert str(info.value) == f"{path}: {key}: {expected}"
+
+
+@pytest.mark.parametrize("cls", KEY_CLASSES)
+def test_every_batch_key_has_unit_doc_and_range_metadata(cls):
+    for f in dataclasses.fields(cls):
+        meta = f.metadata
+        assert isinstance(meta["unit"], str) and meta["doc"].strip(), f"{cls.__name__}.{f.name}"
+        assert {"lo", "hi", "lo_open", "choices", "kind", "default_doc"} <= set(meta), f"{cls.__name__}.{f.name}"
+        assert f.default is None  # not given: record's (or the batch's) own default
+
+
+def test_settings_that_become_scene_keys_take_their_range():
+    fps, arch = (f for f in dataclasses.fields(RecordSettings) if f.name in ("fps", "arch"))
+    for setting, scene_key in ((fps, "frame_rate_hz"), (arch, "arch")):
+        scene_meta = {f.name: f for f in dataclasses.fields(SimSpec)}[scene_key].metadata
+        assert all(setting.metadata[k] == scene_meta[k] for k in ("unit", "lo", "hi", "lo_open", "choices"))
+
+
+def test_unknown_key_message_lists_the_documented_keys(folder):
+    with pytest.raises(SceneError) as info:
+        load_batch(write_batch(folder, RUN + 'colour = "red"\n'))
+    listed = str(info.value).split("allowed: ")[1].split(", ")
+    assert sorted(listed) == sorted(f.name for cls in (RunSection, RecordSettings) for f in dataclasses.fields(cls))
+
+
+def test_docs_key_tables_are_generated_from_the_metadata():
+    text = batch_docs.DOC.read_text(encoding="utf-8")
+    assert text.count("<!-- keys ") == len(batch_docs.TABLES)
+    assert text == batch_docs.update(text), "docs/batch.md is stale: python -m app.commands.batch.docs"
+    for cls in KEY_CLASSES:
+        assert all(f"| `{f.name}` |" in text for f in dataclasses.fields(cls))

@@ -24,7 +24,7 @@ def test_map_scene_groups_hard_bonds_at_level_zero(sim):
     assert np.all(g.levels[g.hard_bonds] == 0) and np.all(g.levels[~g.hard_bonds] >= 1)
     f = sim.scene.fracture
     np.testing.assert_allclose(g.strength, strength_from_levels(g.levels, f.p0, f.pH, f.n))
-    fields = sim.state.to_numpy()
+    fields = sim.arrays()
     np.testing.assert_array_equal(fields["bond_level"], g.levels)
     np.testing.assert_allclose(fields["bond_strength"], g.strength, rtol=1e-6)
     # hard elements are the ones whose centre is on black pixels of the silhouette
@@ -34,10 +34,10 @@ def test_map_scene_groups_hard_bonds_at_level_zero(sim):
 
 def test_regroup_changes_strengths_without_moving_anything(sim):
     sim.step(20)
-    before = sim.state.to_numpy()
+    before = sim.arrays()
     for n, weak_fraction in ((30.0, (0.0, 0.05)), (0.001, (0.5, 1.0))):
         sim.regroup(n=n, grouping="literal")
-        mid = sim.state.to_numpy()
+        mid = sim.arrays()
         for key in ("elem_pos", "elem_vel", "elem_quat", "elem_omega", "bond_intact"):
             np.testing.assert_array_equal(before[key], mid[key], err_msg=key)
         assert mid["time_s"] == before["time_s"]
@@ -46,7 +46,7 @@ def test_regroup_changes_strengths_without_moving_anything(sim):
         # n = 30: only the top levels are weak; n = 0.001: everything above level 0 is
         assert weak_fraction[0] <= (mid["bond_strength"] < 0.01).mean() <= weak_fraction[1]
     sim.regroup(load_map(ROOT / "maps" / "upper_half_brittle.png"), n=30.0)
-    after = sim.state.to_numpy()
+    after = sim.arrays()
     np.testing.assert_array_equal(before["elem_pos"], after["elem_pos"])
     from sim.fracture.grouping import bond_levels
     md = sim.model

@@ -1,0 +1,243 @@
+"""Running a batch: each run its own process, `python -m app record ARGS...` (exactly `shatterbox
+record`), `jobs` at once, with a progress bar; Ctrl-C (or SIGTERM) stops the running runs.
+
+A process per run: Taichi is initialised once per process, and a crash then ends only its own run.
+Its video's last frame is saved as `<run>.final.png`, for the contact sheet. Each run gets
+SHATTERBOX_CPU_THREADS (and lavapipe's LP_NUM_THREADS) = cpu_count // jobs. A failed run is reported
+with its log's tail, and the others go on. Ctrl-C stops the running runs (they close their videos)
+and starts no more; the table and the contact sheet are still written for the runs done.
+"""
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional
+
+from sim.scene import SceneError
+
+import app
+from app.commands.batch.report import report, write_outputs
+from app.commands.batch.runs import Batch, BatchRun, load_batch
+
+POLL_S = 0.1
+STOP_GRACE_S = 60.0   # how long an interrupted run may take to close its video and write its summary
+ERROR_TAIL_LINES = 6
+
+
+@dataclass
+class RunResult:
+    run: BatchRun
+    status: str                    # ok | failed | interrupted
+    exit_code: Optional[int]
+    error: str = ""                # the tail of the run's log when it did not finish
+    summary: Optional[dict] = None
+    wall_s: float = 0.0
+
+
+@dataclass
+class BatchResult:
+    batch: Batch
+    results: list                  # RunResult of every run started, in batch order
+    not_started: list              # BatchRun left when the batch was interrupted
+    interrupted: bool
+    wall_s: float
+    table_csv: Optional[Path] = None
+    table_json: Optional[Path] = None
+    contact_sheet: Optional[Path] = None
+    rows: list = field(default_factory=list)
+
+    @property
+    def failed(self) -> list:
+        return [r for r in self.results if r.status == "failed"]
+
+    @property
+    def exit_code(self) -> int:
+        """130 interrupted, 1 a run failed, 0 all ok (the `shatterbox batch` exit code)."""
+        return 130 if self.interrupted else 1 if self.failed else 0
+
+
+@dataclass
+class _Job:
+    run: BatchRun
+    proc: subprocess.Popen
+    log: object
+    started: float
+
+
+def batch_command(args) -> int:
+    """`shatterbox batch BATCH.toml [--jobs N] [--out DIR] [--quiet]`; returns the exit code."""
+    batch = load_batch(args.batch, out=args.out)
+    result = run_batch(batch, jobs=args.jobs, progress=not args.quiet)
+    print(report(result), file=sys.stderr)
+    return result.exit_code
+
+
+def run_batch(batch: Batch, jobs: int = 1, progress: bool = True) -> BatchResult:
+    """Record every run (`jobs` at once), then write the table and the contact sheet."""
+    from tqdm import tqdm
+
+    if jobs < 1:
+        raise ValueError(f"jobs must be >= 1, got {jobs}")
+    _make_out_dir(batch)
+    env = _job_env(jobs)
+    pending, running, done = list(batch.runs), [], []
+    interrupted = False
+    t0 = time.perf_counter()
+    bar = tqdm(total=len(pending), unit="run", desc=f"batch {batch.name}", file=sys.stderr,
+               disable=not progress or None)
+    with _sigterm_as_ctrl_c():
+        try:
+            while pending or running:
+                while pending and len(running) < jobs:
+                    running.append(_start(pending.pop(0), env))
+                time.sleep(POLL_S)
+                for job in [j for j in running if j.proc.poll() is not None]:
+                    running.remove(job)
+                    done.append(_finish(job))
+                    bar.update(1)
+                    if done[-1].status != "ok":
+                        bar.write(f"shatterbox: run {job.run.name} failed (exit code {job.proc.returncode}); "
+                                  f"log: {job.run.log}", file=sys.stderr)
+                        bar.set_postfix(failed=sum(r.status != "ok" for r in done))
+        except KeyboardInterrupt:
+            interrupted = True
+            bar.write(f"shatterbox: interrupted; stopping {len(running)} running run(s), starting no more",
+                      file=sys.stderr)
+            _stop(running)
+            done += [_finish(job, interrupted=True) for job in running]
+        finally:
+            bar.close()
+    order = {id(run): i for i, run in enumerate(batch.runs)}
+    done.sort(key=lambda r: order[id(r.run)])
+    result = BatchResult(batch, done, pending, interrupted, time.perf_counter() - t0)
+    write_outputs(result)
+    return result
+
+
+@contextlib.contextmanager
+def _sigterm_as_ctrl_c():
+    """SIGTERM stops the batch as Ctrl-C does: the runs are in sessions of their own, so only the
+    batch can stop them, and a killed batch would leave them running."""
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    try:
+        previous = signal.signal(signal.SIGTERM, interrupt)
+    except ValueError:  # not the main thread, where Python cannot take signals
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _make_out_dir(batch: Batch):
+    try:
+        batch.out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise SceneError(f"cannot create the output folder {str(batch.out)!r}: {exc.strerror or exc}",
+                         batch.source, "batch.out") from None
+    if not os.access(batch.out, os.W_OK | os.X_OK):
+        raise SceneError(f"the output folder {str(batch.out)!r} is not writable", batch.source, "batch.out")
+
+
+def _job_env(jobs: int) -> dict:
+    """The environment of every run: its share of the CPU threads, and this very `app` package."""
+    env = dict(os.environ)
+    threads = str(max(1, (os.cpu_count() or 1) // jobs))
+    env["SHATTERBOX_CPU_THREADS"] = threads
+    env.setdefault("LP_NUM_THREADS", threads)  # lavapipe's render threads (software Vulkan)
+    env["PYTHONUNBUFFERED"] = "1"  # a live log, to follow a long run
+    package_root = str(Path(app.__file__).resolve().parents[1])  # the folder that holds `app`, from any cwd
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (package_root, env.get("PYTHONPATH")) if p)
+    return env
+
+
+def _start(run: BatchRun, env: dict) -> _Job:
+    for stale in (run.summary, run.final_frame):  # a re-run must not report an old run's results
+        stale.unlink(missing_ok=True)
+    log = open(run.log, "w", encoding="utf-8")
+    command = [sys.executable, "-m", "app", *run.record_argv()]
+    log.write("shatterbox " + " ".join(_quote(a) for a in command[3:]) + "\n")
+    log.flush()
+    # a session of its own: Ctrl-C reaches the batch only, which then stops each run once
+    proc = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
+                            start_new_session=True)
+    return _Job(run, proc, log, time.perf_counter())
+
+
+def _quote(arg: str) -> str:
+    return arg if re.fullmatch(r"[A-Za-z0-9._=+/:,-]+", arg) else "'" + arg.replace("'", "'\\''") + "'"
+
+
+def _stop(running: list):
+    for job in running:
+        if job.proc.poll() is None:
+            job.proc.send_signal(signal.SIGINT)  # record closes its video and writes its summary
+    deadline = time.monotonic() + STOP_GRACE_S
+    for job in running:
+        try:
+            job.proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except (subprocess.TimeoutExpired, KeyboardInterrupt):
+            job.proc.kill()
+            job.proc.wait()
+
+
+def _finish(job: _Job, interrupted: bool = False) -> RunResult:
+    job.log.close()
+    code = job.proc.returncode
+    _save_final_frame(job.run)
+    summary = None
+    if job.run.summary.is_file():
+        try:
+            summary = json.loads(job.run.summary.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            summary = None
+    if code == 0 and summary is not None and summary.get("completed"):
+        status = "ok"
+    else:
+        status = "interrupted" if interrupted or code == 130 else "failed"
+    error = "" if status == "ok" else _error_tail(job.run.log, code)
+    return RunResult(job.run, status, code, error, summary, time.perf_counter() - job.started)
+
+
+def _save_final_frame(run: BatchRun):
+    """The last frame of the run's video (an interrupted one's too) as <run>.final.png."""
+    import imageio.v2 as iio
+
+    if run.setting("format") == "png":
+        frames = sorted(run.video.glob("frame_*.png"))
+        if frames:
+            run.final_frame.write_bytes(frames[-1].read_bytes())
+        return
+    last = None
+    try:
+        with iio.get_reader(run.video) as reader:
+            for last in reader:
+                pass
+    except Exception:  # noqa: BLE001  (no video, or a broken one: the run has no picture)
+        return
+    if last is not None:
+        iio.imwrite(run.final_frame, last[..., :3])
+
+
+def _error_tail(log: Path, code: Optional[int]) -> str:
+    try:
+        lines = [ln.rstrip() for ln in log.read_text(encoding="utf-8", errors="replace").splitlines() if ln.strip()]
+    except OSError:
+        lines = []
+    lines = [ln for ln in lines[1:] if not ln.startswith("[Taichi]")][-ERROR_TAIL_LINES:]  # line 0: the command
+    if code is not None and code < 0:
+        lines.append(f"killed by signal {signal.Signals(-code).name}")
+    elif not lines:
+        lines.append(f"exit code {code}")
+    return "\n".join(lines)
