@@ -10,12 +10,14 @@ import numpy as np
 import pytest
 
 from sim import BondSpec, ElementsSpec, FloorSpec, Scene, WallSpec, build_model
+from sim.step.state import np_float
 
-from app.render.scene_draw import (FRAGMENT_MAIN, MAP_BRITTLE, MAP_HARD, NO_BONDS, STONE, Camera, CellMesh, cell_triangle_normals,
-                        element_colours, fragment_palette, inflated_vertices, map_colours, quat_to_matrix, ramp)
+from app.render.colours import (FRAGMENT_MAIN, MAP_BRITTLE, MAP_HARD, NO_BONDS, STONE, element_colours, fragment_palette,
+                                map_colours, ramp)
+from app.render.scene_draw import Camera, CellMesh, cell_triangle_normals, inflated_vertices, quat_to_matrix
 from app.render.viewers import BACKGROUND, NullViewer, OffscreenViewer
 
-from conftest import precision_for, require_offscreen
+from conftest import ROOT, precision_for, require_offscreen
 
 SMALL_WALL = Scene(wall=WallSpec(size_m=(0.4, 0.4, 0.08), elements=200, settle_s=0.0))
 
@@ -109,8 +111,8 @@ def test_update_moves_and_rotates_every_cell(wall_sim):
     quat[some] = q / np.linalg.norm(q, axis=1, keepdims=True)
     quat[5] = [np.cos(np.pi / 4), 0.0, 0.0, np.sin(np.pi / 4)]  # 90 degrees about z
     pos[some] += rng.uniform(-0.2, 0.2, (len(some), 3))
-    st.elem_quat.from_numpy(quat.astype(st._np_float))
-    st.elem_pos.from_numpy(pos.astype(st._np_float))
+    st.elem_quat.from_numpy(quat.astype(np_float()))
+    st.elem_pos.from_numpy(pos.astype(np_float()))
     colours = rng.uniform(size=(cells.n_cells, 3)).astype(np.float32)
     mesh.update(st, colours)
 
@@ -155,11 +157,16 @@ def test_colour_modes_for_a_hand_made_split(row_sim):
     np.testing.assert_array_equal(frag[4], fragment_palette([2])[0])
     assert np.abs(frag[2] - frag[0]).max() > 0.1 and np.abs(frag[4] - frag[2]).max() > 0.1
 
-    sim.state.set_strengths(np.array([1.0, 0.1, 0.01]), np.array([0, 1, 2]))
-    level = element_colours(sim, "level")  # mean levels 0, 0.5, 1.5, 2 over the top level 2
+    # the colours read the grouping (levels and strengths as numpy), not the Taichi fields
+    from types import SimpleNamespace
+    from sim.fracture.strengths import Grouping
+    grouped = SimpleNamespace(model=sim.model, state=sim.state, fracture_settings=sim.fracture_settings,
+                              grouping=Grouping("hierarchical", np.array([0, 1, 2]), np.array([1.0, 0.1, 0.01]),
+                                                None, None))
+    level = element_colours(grouped, "level")  # mean levels 0, 0.5, 1.5, 2 over the top level 2
     np.testing.assert_allclose(level[:4], ramp([0.0, 0.25, 0.75, 1.0]), atol=1e-6)
     np.testing.assert_array_equal(level[4], NO_BONDS)
-    strength = element_colours(sim, "strength")  # mean log10 p 0, -0.5, -1.5, -2 between pH = 1e-3 and p0 = 1
+    strength = element_colours(grouped, "strength")  # mean log10 p 0, -0.5, -1.5, -2 between pH = 1e-3 and p0 = 1
     np.testing.assert_allclose(strength[:4], ramp([0.0, 1 / 6, 0.5, 2 / 3]), atol=1e-6)
     np.testing.assert_array_equal(strength[4], NO_BONDS)
 
@@ -171,6 +178,27 @@ def test_colour_modes_for_a_hand_made_split(row_sim):
     with pytest.raises(ValueError, match="with_cells=True"):
         CellMesh(sim.model.cells)  # explicit elements have no cells
     sim.reset()
+
+
+def test_pictures_and_the_renderer_share_the_fragment_palette():
+    """One palette, Taichi-free: a fragment has the same colour in a Pillow picture as in a render."""
+    import subprocess
+    import sys
+    from app.render.pictures import front_view
+    ids = np.array([0, 0, 1, 2, 7])
+    table = fragment_palette(ids)
+    assert table.shape == (5, 3) and table.dtype == np.float32
+    np.testing.assert_array_equal(table[0], FRAGMENT_MAIN)
+    assert len({tuple(c) for c in table[2:].round(3)}) == 3 and fragment_palette([]).shape == (0, 3)
+    np.testing.assert_array_equal(fragment_palette([7])[0], table[4])  # an id's colour is its own, whatever the others
+    pos = np.array([[-0.4, 0.5, 0.0], [-0.2, 0.5, 0.0], [0.0, 0.5, 0.0], [0.2, 0.5, 0.0], [0.4, 0.5, 0.0]])
+    view = ((-0.8, -0.1), (0.8, 1.5))
+    img = np.asarray(front_view(pos, 0.05, ids, view=view, size=(160, 160)))  # 100 px per metre
+    for (x, y, _), want in zip(pos, table):
+        u, v = int(round((x + 0.8) * 100)), int(round(160 - (y + 0.1) * 100))
+        np.testing.assert_allclose(img[v, u], want * 255 * 0.75, atol=2)  # z = 0 is drawn at 0.75 brightness
+    code = "import sys, app.render.colours, app.render.pictures; sys.exit('taichi' in sys.modules)"
+    assert subprocess.run([sys.executable, "-c", code], cwd=ROOT).returncode == 0
 
 
 def test_map_colours_paint_the_hard_region():
@@ -244,7 +272,7 @@ def test_offscreen_render_shows_the_wall_where_the_camera_puts_it(wall_sim):
 
         # the next frame shows the moved state (no stale frame): shift the wall by 6 cm in x
         shift = np.array([0.06, 0.0, 0.0])
-        sim.state.elem_pos.from_numpy((sim.state.elem_pos.to_numpy() + shift).astype(sim.state._np_float))
+        sim.state.elem_pos.from_numpy((sim.state.elem_pos.to_numpy() + shift).astype(np_float()))
         img2 = viewer.render(sim)
         _check_wall_coverage(img2, cam, md.box_lo + shift, md.box_hi + shift)
 
@@ -285,7 +313,6 @@ def test_offscreen_render_of_the_default_scene(arch):
     require_offscreen()
     if arch != "cpu":
         pytest.skip("one backend is enough")
-    from conftest import ROOT
     from sim import load_scene
     from sim.simulation import Simulation
     scene = load_scene(ROOT / "scenes" / "default.toml", ["wall.settle_s=0.0"])

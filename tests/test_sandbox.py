@@ -1,5 +1,9 @@
 """The sandbox's actions without a window: fire along the camera ray, paint and regroup without
-moving any element, map edits and loading, bad input kept as on-screen messages."""
+moving any element, map edits and loading, bad input kept as on-screen messages; the one action
+table drives the keys, the panel's widgets and the help, and the panel keeps to public methods."""
+import ast
+from pathlib import Path
+
 import numpy as np
 import pytest
 from conftest import SCENES
@@ -39,17 +43,19 @@ def test_fire_aims_the_ball_at_the_point_clicked(box):
 
 def test_a_stroke_regroups_without_moving_any_element(box):
     pos0 = box.sim.state.elem_pos.to_numpy().copy()
-    levels0 = box.sim.state.bond_level.to_numpy().copy()
+    levels0 = box.sim.grouping.levels.copy()
     regroups = box.regroups
     pixel, _ = centre_pixel(box)
     box.controls.brush_radius = 0.2
-    box._stroke = []
-    assert box.paint_at(pixel) and box.paint_at(pixel + np.array([40.0, 0.0]))
+    box.set_mode("paint")
+    box.press_wall(pixel)  # the first dab
+    assert box.painting and box.paint_at(pixel + np.array([40.0, 0.0]))
     box.end_stroke()
-    assert box.regroups == regroups + 1 and box.canvas.version > 0
+    box.set_mode("fire")
+    assert box.regroups == regroups + 1 and box.canvas.version > 0 and not box.painting
     g = box.sim.grouping
     assert g.strategy == "hierarchical" and g.hard_elements.sum() > 5
-    assert not np.array_equal(box.sim.state.bond_level.to_numpy(), levels0)
+    assert not np.array_equal(g.levels, levels0)
     np.testing.assert_array_equal(box.sim.state.elem_pos.to_numpy(), pos0)
     assert box.autosave_path.exists()
 
@@ -69,11 +75,16 @@ def test_map_edits_and_a_bad_map_keep_the_app_going(box, tmp_path):
 
 def test_sliders_regroup_in_place(box):
     pos0 = box.sim.state.elem_pos.to_numpy().copy()
-    before = box.sim.state.bond_strength.to_numpy().copy()
     box.edit_map("clear")
-    box.regroup("sliders", n=0.5)
-    assert box.scene.fracture.n == 0.5
-    assert not np.array_equal(box.sim.state.bond_strength.to_numpy(), before)
+    before = box.sim.grouping.strength.copy()
+    scene_n = box.scene.fracture.n
+    regroups = box.regroups
+    box.set_fracture(n=box.fracture_settings.n * (1 + 1e-7))  # f32 round-off of a slider: no regroup
+    assert box.regroups == regroups
+    box.set_fracture(n=0.5)
+    assert box.fracture_settings.n == 0.5 and box.regroups == regroups + 1
+    assert box.scene.fracture.n == scene_n  # the scene is the description it started from, never written
+    assert not np.array_equal(box.sim.grouping.strength, before)
     np.testing.assert_array_equal(box.sim.state.elem_pos.to_numpy(), pos0)
 
 
@@ -113,3 +124,102 @@ def test_slow_drawing_gets_the_stepping_its_share(box):
     assert calls[-1] == 60
     c.step_share, c.paused = 0.33, True
     del box._step
+
+
+# --- one table for keys, buttons and help --------------------------------------------------------
+class Calls:
+    """Stands in for a Sandbox: records each method called and its arguments."""
+
+    def __init__(self):
+        self.calls = []
+
+    def __getattr__(self, name):
+        return lambda *args: self.calls.append((name, args))
+
+
+def test_every_key_runs_its_table_action_and_the_help_lists_it():
+    import taichi as ti
+    from app.sandbox.actions import ACTIONS, BY_KEY, help_lines, help_text, run_key
+    from app.sandbox.sandbox import KEYS, Sandbox
+    keys = [k for a in ACTIONS for k in a.keys]
+    assert len(keys) == len(set(keys)) == len(BY_KEY), "a key belongs to one action"
+    ggui_names = {v for n, v in vars(ti.ui).items() if n.isupper() and isinstance(v, str)}
+    help_keys = [k for k, _ in help_lines()]
+    for a in ACTIONS:
+        assert callable(getattr(Sandbox, a.method, None)), f"{a.label}: Sandbox has no method {a.method}"
+        assert a.key_name in help_keys and a.key_name in help_text()
+        for i, key in enumerate(a.keys):
+            assert len(key) == 1 or key in ggui_names, f"{key!r} is not a GGUI key name"
+            box = Calls()
+            assert run_key(box, key)
+            assert box.calls == [(a.method, (*a.args, i) if len(a.keys) > 1 else a.args)]
+    assert not run_key(Calls(), "q") and KEYS == help_lines()
+    # the keys the app window tests and the tour press (xdotool names, as GGUI reports them)
+    for key in ("s", "p", "f", "v", "m", " ", "]", "Escape"):
+        assert key in BY_KEY
+
+
+class FakeGui:
+    """GGUI's immediate-mode widgets, recorded; `click` names the widget labels that report a click."""
+
+    def __init__(self, click=()):
+        self.click, self.widgets, self.texts = set(click), [], []
+
+    def sub_window(self, name, x, y, w, h):
+        import contextlib
+        return contextlib.nullcontext(self)
+
+    def text(self, line):
+        self.texts.append(line)
+
+    def button(self, label):
+        self.widgets.append(("button", label))
+        return label in self.click
+
+    def checkbox(self, label, on):
+        self.widgets.append(("checkbox", label))
+        return (not on) if label in self.click else on
+
+    def slider_float(self, label, value, lo, hi):
+        self.widgets.append(("slider", label))
+        return value
+
+
+def test_the_panel_draws_every_table_widget_and_clicks_run_them(box, tmp_path):
+    from app.sandbox import panel
+    from app.sandbox.actions import ACTIONS, help_lines
+    (tmp_path / "arch.png").write_bytes(b"")  # only listed, never loaded
+    maps_dir, box.maps_dir = box.maps_dir, tmp_path
+    try:
+        gui = FakeGui()
+        panel.draw(box, gui)
+    finally:
+        box.maps_dir = maps_dir
+    table = {(a.widget, a.widget_label) for a in ACTIONS if a.widget}
+    drawn = {w for w in gui.widgets if w[0] != "slider"}
+    assert drawn - table == {("button", "1: arch")}  # every other button and checkbox is a row of the table
+    assert table <= drawn
+    distance, paused = box.orbit.distance_m, box.controls.paused
+    panel.draw(box, FakeGui(click={"zoom in (=)", "paused (Space)"}))
+    assert box.orbit.distance_m < distance and box.controls.paused != paused
+    box.toggle_pause()
+    box.reset_view()
+    box.toggle_help()
+    gui = FakeGui()
+    panel.draw(box, gui)
+    box.toggle_help()
+    for key, what in help_lines():
+        assert any(key in line and what in line for line in gui.texts), f"the help overlay misses {key}"
+
+
+def test_the_panel_keeps_to_the_sandbox_s_public_methods():
+    source = Path(__file__).resolve().parents[1] / "app" / "sandbox" / "panel.py"
+    tree = ast.parse(source.read_text())
+    private = [f"line {n.lineno}: .{n.attr}" for n in ast.walk(tree)
+               if isinstance(n, ast.Attribute) and n.attr.startswith("_")]
+    assert not private, f"panel.py reaches into private attributes: {private}"
+    imported = [n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
+    imported += [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
+    assert not [m for m in imported if m and m.startswith("app.sandbox.sandbox")]
+    assert not any(isinstance(n, ast.ImportFrom) and n.module == "app.sandbox" and
+                   any(a.name == "sandbox" for a in n.names) for n in ast.walk(tree))

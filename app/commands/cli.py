@@ -1,32 +1,46 @@
 """`shatterbox` command line: one entry point, one subcommand per way in.
 
-    shatterbox run SCENE.toml [--frames N] [--arch cpu|gpu|cuda|vulkan] [--precision f32|f64]
+    shatterbox run SCENE.toml [--frames N] [--arch ARCH] [--precision f32|f64] [--map IMG]
                    [--set key=value ...] [--summary out.json] [--state out.npz] [--trajectory traj.npz]
     shatterbox record SCENE.toml [--frames N | --seconds S] [--fps F] [--size WxH] [--out OUT.mp4|.gif|DIR/]
-                   [--color-mode material|map|fragment|level|strength] [--camera-position X,Y,Z]
-                   [--camera-lookat X,Y,Z] [--fov DEG] [--debris|--no-debris] [--arch ...] [--set ...]
+                   [--color-mode MODE] [--camera-position X,Y,Z] [--camera-lookat X,Y,Z] [--fov DEG]
+                   [--debris|--no-debris] [--arch ...] [--precision ...] [--map IMG] [--set ...]
     shatterbox batch BATCH.toml [--jobs N] [--out DIR] [--quiet]
+    shatterbox app [SCENE.toml] [--map IMG] [--size WxH] [--paused] [--out-dir DIR] [--maps-dir DIR]
+                   [--status-file JSON] [--arch ...] [--precision ...] [--set ...]
+
+ARCH is a Taichi backend of `sim.arch` (cpu, gpu, ...; `shatterbox run --help` lists them); MODE a
+colour mode of `app.render.colours.COLOR_MODES`. `app` opens the interactive sandbox window
+(`shatterbox app --help` lists its keys).
 
 Exit codes: 0 success, 2 bad input (scene file, flags), 1 a failure during the run, 130 Ctrl-C.
 """
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import signal
 import sys
 import threading
 
-from sim.scene import SceneError
+from sim.scene import SceneError, SimSpec
 
 
-def _add_scene_args(p: argparse.ArgumentParser):
-    p.add_argument("scene", help="TOML scene file (see docs/scenes.md), e.g. scenes/default.toml")
-    p.add_argument("--frames", type=int, default=None, metavar="N",
-                   help="frames to simulate (default: the scene's sim.frames)")
-    p.add_argument("--arch", choices=["cpu", "gpu", "cuda", "vulkan", "metal"], default=None,
+def _sim_choices(name: str) -> tuple:
+    return next(f.metadata["choices"] for f in dataclasses.fields(SimSpec) if f.name == name)
+
+
+# the scene's own lists (SimSpec validates sim.arch and sim.precision against them): one list each
+ARCH_CHOICES = _sim_choices("arch")
+PRECISION_CHOICES = _sim_choices("precision")
+
+
+def _add_backend_args(p: argparse.ArgumentParser):
+    """--arch, --precision, --map and --set: what every command that builds a simulation takes."""
+    p.add_argument("--arch", choices=ARCH_CHOICES, default=None,
                    help="Taichi backend (default: the scene's sim.arch, normally cpu)")
-    p.add_argument("--precision", choices=["f32", "f64"], default=None,
+    p.add_argument("--precision", choices=PRECISION_CHOICES, default=None,
                    help="floating-point precision (default: the scene's sim.precision)")
     p.add_argument("--map", metavar="IMG", default=None,
                    help="brittleness map image (black = hard, white = brittle) for the wall's front face; "
@@ -34,6 +48,13 @@ def _add_scene_args(p: argparse.ArgumentParser):
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
                    help="override a scene value, e.g. --set material.bond_break_strain=0.02 "
                         "--set shots[0].velocity_m_s=[0,0,-20]; repeatable")
+
+
+def _add_scene_args(p: argparse.ArgumentParser):
+    p.add_argument("scene", help="TOML scene file (see docs/scenes.md), e.g. scenes/default.toml")
+    p.add_argument("--frames", type=int, default=None, metavar="N",
+                   help="frames to simulate (default: the scene's sim.frames)")
+    _add_backend_args(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -98,18 +119,15 @@ def build_parser() -> argparse.ArgumentParser:
     bat.add_argument("--quiet", action="store_true", help="no progress bar")
     bat.set_defaults(handler=_cmd_batch)
 
-    from app.commands.record import parse_size as _size
+    from app.sandbox.actions import help_text
     ap = sub.add_parser("app", help="the interactive sandbox: paint a brittleness map, regroup, fire balls, record",
                         description="Open the interactive sandbox window (Taichi GGUI; needs a display and "
-                                    "Vulkan, software Vulkan works). Press H in the window for every key.")
+                                    "Vulkan, software Vulkan works). Press H in the window for this list of keys.",
+                        epilog="keys and mouse in the window:\n" + help_text(),
+                        formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("scene", nargs="?", default=None, help="TOML scene file (default: scenes/default.toml)")
-    ap.add_argument("--map", metavar="IMG", default=None, help="brittleness map to start with (black = hard)")
-    ap.add_argument("--arch", choices=["cpu", "gpu", "cuda", "vulkan", "metal"], default=None,
-                    help="Taichi backend (default: the scene's sim.arch)")
-    ap.add_argument("--precision", choices=["f32", "f64"], default=None, help="floating-point precision")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
-                    help="override a scene value, as for run and record; repeatable")
-    ap.add_argument("--size", type=_size, default=(1280, 720), metavar="WxH", help="window size (default 1280x720)")
+    _add_backend_args(ap)
+    ap.add_argument("--size", type=parse_size, default=(1280, 720), metavar="WxH", help="window size (default 1280x720)")
     ap.add_argument("--out-dir", default="recordings", metavar="DIR",
                     help="where recordings, screenshots and saved maps go (default: recordings/)")
     ap.add_argument("--maps-dir", default="maps", metavar="DIR", help="maps offered on keys 1-9 (default: maps/)")

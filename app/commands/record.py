@@ -29,9 +29,8 @@ from sim.scene import SceneError
 from sim.scene.file import load_scene
 
 from app.commands.run import apply_cli_overrides, build_simulation
+from app.render.colours import COLOR_MODES  # noqa: F401  (Taichi-free: the CLI and the batch command take it from here)
 
-# kept here (not imported from app.render.scene_draw) so the command line can be built without importing Taichi
-COLOR_MODES = ("material", "map", "fragment", "level", "strength")
 VIDEO_KINDS = {".mp4": "mp4", ".gif": "gif"}
 MP4_QUALITY = 8  # imageio's 0..10 scale (10: best)
 

@@ -5,20 +5,10 @@ cells (app/ viewers).
 """
 from __future__ import annotations
 
-import colorsys
-
 import numpy as np
 from PIL import Image, ImageDraw
 
-
-def fragment_palette(count: int, seed: int = 0) -> np.ndarray:
-    """Distinct colours per fragment id; the largest fragment (id 0) is stone grey."""
-    rng = np.random.default_rng(seed)
-    hues = rng.permutation(count) / max(count, 1)
-    colours = np.array([colorsys.hsv_to_rgb(h, 0.65, 0.95) for h in hues]) * 255
-    if count:
-        colours[0] = (170, 165, 155)
-    return colours.astype(np.uint8)
+from app.render.colours import fragment_palette
 
 
 def front_view(elem_pos, radius, fragment_id=None, colours=None, ball_pos=(), ball_radius=(),
@@ -34,7 +24,7 @@ def front_view(elem_pos, radius, fragment_id=None, colours=None, ball_pos=(), ba
     pos = np.asarray(elem_pos, dtype=np.float64)
     if colours is None:
         ids = np.zeros(len(pos), dtype=int) if fragment_id is None else np.asarray(fragment_id)
-        colours = fragment_palette(int(ids.max()) + 1 if len(ids) else 0)[ids]
+        colours = fragment_palette(ids) * 255.0  # the renderer's palette: fragments look alike in both
     order = np.argsort(pos[:, 2])  # back to front
     r_px = max(radius * scale, 1.0)
     for i in order:

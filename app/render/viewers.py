@@ -25,7 +25,8 @@ from typing import Optional, Protocol
 
 import numpy as np
 
-from app.render.scene_draw import COLOR_MODES, Camera, CellMesh, DebrisMesh, cell_shade, element_colours
+from app.render.colours import COLOR_MODES, cell_shade, element_colours
+from app.render.scene_draw import Camera, CellMesh, DebrisMesh
 
 BACKGROUND = (0.11, 0.12, 0.14)
 FLOOR_COLOUR = (0.32, 0.31, 0.29)

@@ -4,13 +4,15 @@ Paint which part of the wall must survive, regroup the bonds instantly (no eleme
 balls at it, watch it break, record it. `Sandbox` owns one Simulation, the window, a paintable
 map (`app.sandbox.painting.MapCanvas`), an orbit camera (`app.render.orbit.OrbitCamera`) and the recorder; its
 `Controls` are plain Python values the user changes, which reach the simulation only through its
-API (regroup, fire, set_gravity, enable_debris), never as globals read by kernels.
+API (regroup, fire, set_gravity, enable_debris), never as globals read by kernels. The scene is
+only read: what changes at run time (fracture settings, debris) is asked of the simulation.
 
 The loop, once per window frame: handle input -> step the simulation for at most
 `Controls.step_budget_s` of wall time (and no faster than `speed` x real time) -> draw the wall,
 the panel and the status -> show. A recording renders, in a second hidden window at its own size,
 every completed simulated frame, so the video runs at the scene's frame rate whatever the
-window's. The panel (`app/sandbox/panel.py`) offers every action; the keys are listed in `KEYS` (press H).
+window's. Every key and button is a row of `app.sandbox.actions.ACTIONS`, which names the public
+Sandbox method it calls; the panel (`app/sandbox/panel.py`) draws them and the help (press H).
 """
 from __future__ import annotations
 
@@ -27,33 +29,11 @@ import numpy as np
 from sim.scene import SceneError
 from sim.simulation import SimulationDiverged
 
-KEYS = [  # (key, what it does): the help overlay and docs list exactly these
-    ("LMB", "fire mode: shoot a ball from the camera at the point clicked; paint mode: paint the map"),
-    ("RMB drag", "orbit the camera"),
-    ("Shift + RMB drag", "pan the camera"),
-    ("= / -", "zoom in / out"),
-    ("arrows", "orbit the camera"),
-    ("0", "reset the view"),
-    ("Space", "play / pause"),
-    ("N", "one simulated frame (while paused)"),
-    ("R", "reset to the initial wall (the map is kept)"),
-    ("F / P", "fire mode / paint mode"),
-    ("B", "brush: hard / brittle"),
-    ("[ / ]", "brush smaller / larger"),
-    ("C / I / L", "map: clear (all brittle) / invert / fill (all hard)"),
-    ("1-9", "load the n-th map of maps/"),
-    ("K", "save the painted map as a PNG in recordings/"),
-    ("M", "next colour mode"),
-    ("G", "gravity on / off"),
-    ("D", "fine debris on / off"),
-    ("T", "play the scene's scripted shots"),
-    ("X", "clear all balls"),
-    ("V", "start / stop recording an MP4 into recordings/"),
-    ("S", "screenshot into recordings/"),
-    ("H", "this help"),
-    ("Esc", "quit"),
-]
-PANEL = (0.0, 0.0, 0.27, 1.0)  # the GUI panel's rectangle in window fractions (x, y from the top, w, h)
+from app.render.colours import COLOR_MODES
+from app.sandbox import panel
+from app.sandbox.actions import KEYS  # noqa: F401  (the help as (key, what) pairs, under its old name)
+
+ORBIT_DEG_PER_WIDTH = 180.0   # a drag across the whole window turns the view by this
 
 
 @dataclass
@@ -75,6 +55,15 @@ class Controls:
     gravity_on: bool = True
     debris_on: bool = False
     show_help: bool = False
+
+    # the mode checkboxes show these
+    @property
+    def fire_mode(self) -> bool:
+        return self.mode == "fire"
+
+    @property
+    def paint_mode(self) -> bool:
+        return self.mode == "paint"
 
 
 @dataclass
@@ -111,7 +100,7 @@ class Sandbox:
         if md.box_lo is None:
             raise SceneError("the app needs a wall scene ([wall]): explicit elements have no face to paint",
                              scene.name, "wall")
-        self.controls = Controls(paused=paused, debris_on=scene.debris.enabled)
+        self.controls = Controls(paused=paused, debris_on=self.sim.debris_enabled)
         self.size, self.record_size = tuple(size), tuple(record_size)
         self.out_dir = Path(out_dir)
         self.maps_dir = Path(maps_dir)
@@ -121,9 +110,9 @@ class Sandbox:
         self.orbit = OrbitCamera.from_camera(Camera.for_model(md, aspect=self.size[0] / self.size[1]))
         # frame the wall in the part of the window right of the panel: back off so it fits the
         # narrower view, then move the eye left so the wall sits in the middle of what is free
-        free = 1.0 - PANEL[2]
+        free = 1.0 - panel.PANEL[2]
         self.orbit.zoom(1.0 / free ** 0.8)
-        self.orbit.pan(-0.5 * PANEL[2] * self.size[0] / self.size[1], 0.0)
+        self.orbit.pan(-0.5 * panel.PANEL[2] * self.size[0] / self.size[1], 0.0)
         self.orbit = OrbitCamera.from_camera(self.orbit.camera())  # "reset view" comes back here
         self.viewer.camera = self.orbit.camera()
         wall_w, wall_h = (md.box_hi - md.box_lo)[:2]
@@ -143,7 +132,7 @@ class Sandbox:
         self.last_screenshot = None
         self.frame_count = 0
         self._stroke = None                # uv points of the stroke being painted
-        self._drag = None                  # (button, last cursor) of a camera drag
+        self._drag = None                  # ("orbit" | "pan", last cursor) of a camera drag
         self._screenshot_due = False
         self._status_written = 0.0
         self._running = True
@@ -199,6 +188,95 @@ class Sandbox:
         self.steps_in_frame = 0
         self.say("reset to the initial wall (map kept)")
 
+    def toggle_pause(self):
+        self.controls.paused = not self.controls.paused
+
+    def toggle_gravity(self):
+        c = self.controls
+        c.gravity_on = not c.gravity_on
+        self.sim.set_gravity(self.scene.sim.gravity_m_s2 if c.gravity_on else (0.0, 0.0, 0.0))
+
+    def toggle_debris(self):
+        c = self.controls
+        c.debris_on = not c.debris_on
+        self.sim.enable_debris(c.debris_on)
+
+    def play_shots(self):
+        self.sim.play_shots()
+
+    def clear_balls(self):
+        self.sim.clear_balls()
+
+    def quit(self):
+        self._running = False
+
+    @property
+    def fracture_settings(self):
+        """The FractureSpec in effect (what the sliders show); the scene keeps the one it started with."""
+        return self.sim.fracture_settings
+
+    def set_fracture(self, **values):
+        """Regroup with new fracture settings (p0, pH, n, ...) when any moved by more than f32 round-off."""
+        fr = self.fracture_settings
+        if any(abs(v - getattr(fr, k)) > 1e-5 * abs(getattr(fr, k)) for k, v in values.items()):
+            self.regroup("sliders", **values)
+
+    # --- the mouse ------------------------------------------------------------------------------
+    def press_wall(self, pixel):
+        """A left click on the wall at `pixel` (window pixels, y down): fire, or start a stroke."""
+        if self.controls.mode == "fire":
+            self.fire_at(pixel)
+        else:
+            self._stroke = []
+            self.paint_at(pixel)
+
+    @property
+    def painting(self) -> bool:
+        """A stroke is under way (paint mode, the button not yet released)."""
+        return self._stroke is not None and self.controls.mode == "paint"
+
+    def begin_drag(self, kind: str, cursor):
+        """Start turning ("orbit") or moving ("pan") the camera from `cursor` (window fractions, y up)."""
+        self._drag = (kind, cursor)
+
+    def drag_to(self, cursor):
+        if self._drag is None:
+            return
+        kind, last = self._drag
+        dx, dy = cursor[0] - last[0], cursor[1] - last[1]
+        if not (dx or dy):
+            return
+        if kind == "pan":
+            self.orbit.pan(-dx * self.size[0] / self.size[1], -dy)
+        else:
+            self.orbit.orbit(-dx * ORBIT_DEG_PER_WIDTH, -dy * ORBIT_DEG_PER_WIDTH * self.size[1] / self.size[0])
+        self._drag = (kind, cursor)
+
+    def end_drag(self):
+        self._drag = None
+
+    # --- the camera and the look ----------------------------------------------------------------
+    def zoom(self, factor: float):
+        self.orbit.zoom(factor)
+
+    def turn_view(self, yaw_deg: float, pitch_deg: float):
+        self.orbit.orbit(yaw_deg, pitch_deg)
+
+    def reset_view(self):
+        self.orbit.reset()
+
+    def set_mode(self, mode: str):
+        self.controls.mode = mode
+        if mode == "paint":
+            self.controls.color_mode = "map"  # see the map while painting it
+
+    def next_colour_mode(self):
+        modes = list(COLOR_MODES)
+        self.controls.color_mode = modes[(modes.index(self.controls.color_mode) + 1) % len(modes)]
+
+    def toggle_help(self):
+        self.controls.show_help = not self.controls.show_help
+
     # --- firing -----------------------------------------------------------------------------------
     def fire_at(self, pixel) -> int:
         """Shoot a ball along the camera ray through `pixel` (window pixels, y down)."""
@@ -238,7 +316,7 @@ class Sandbox:
     def regroup(self, why: str = "", **changes):
         """Regroup the bonds from the current canvas (and fracture changes) in place."""
         self.sim.map = self.canvas.to_map("painted")
-        if self.scene.fracture.strategy == "uniform":
+        if self.fracture_settings.strategy == "uniform":
             changes.setdefault("strategy", "hierarchical")  # a map means the paper's grouping
         try:
             self.sim.regroup(self.sim.map, **changes)
@@ -249,6 +327,12 @@ class Sandbox:
         g = self.sim.grouping
         self.say(f"regrouped ({why}): H = {g.top_level}, {int(g.hard_elements.sum()) if g.hard_elements is not None else 0}"
                  f" hard elements, {1e3 * self.sim.last_regroup_s:.1f} ms", seconds=3.0)
+
+    def toggle_brush(self):
+        self.controls.brush_hard = not self.controls.brush_hard
+
+    def resize_brush(self, factor: float):
+        self.controls.brush_radius = min(0.5, max(0.01, self.controls.brush_radius * factor))
 
     def edit_map(self, action: str):
         getattr(self.canvas, action)()
@@ -271,6 +355,14 @@ class Sandbox:
 
     def sample_maps(self) -> list[Path]:
         return sorted(self.maps_dir.glob("*.png")) if self.maps_dir.is_dir() else []
+
+    def load_sample_map(self, index: int):
+        """Load the index-th map of the maps folder (keys 1-9 are indices 0-8)."""
+        maps = self.sample_maps()
+        if index < len(maps):
+            self.load_map(maps[index])
+        else:
+            self.say(f"there is no map {index + 1} in {self.maps_dir}/ ({len(maps)} maps)", error=True)
 
     def save_map(self):
         path = self.out_dir / f"map_{time.strftime('%Y%m%d-%H%M%S')}.png"
@@ -332,6 +424,15 @@ class Sandbox:
         self.last_recording = {"path": str(writer.path), "frames": writer.count}
         self.say(f"wrote {writer.path} ({writer.count} frames)")
 
+    @property
+    def recorded_frames(self) -> int | None:
+        """Frames of the recording under way, None when not recording."""
+        return None if self.recorder is None else self.recorder[0].count
+
+    def request_screenshot(self):
+        """Save the next shown frame, panel included (taken in the loop, once it is drawn)."""
+        self._screenshot_due = True
+
     def screenshot(self, window):
         path = self.out_dir / f"screenshot_{time.strftime('%Y%m%d-%H%M%S')}_{self.frame_count}.png"
         try:
@@ -362,7 +463,7 @@ class Sandbox:
     def status(self) -> dict:
         st, sim = self.stats, self.sim
         pos = sim.state.elem_pos.to_numpy()
-        levels = sim.state.bond_level.to_numpy()[: sim.model.n_bonds]
+        levels = np.asarray(sim.grouping.levels)
         return {
             "scene": self.scene.name, "frame": self.frame_count, "sim_frames": sim.frames_done,
             "sim_time_s": sim.time_s, "window_fps": st.fps, "real_time_factor": st.real_time_factor,
@@ -395,7 +496,6 @@ class Sandbox:
 
     # --- the loop ---------------------------------------------------------------------------------
     def run(self) -> int:
-        from app.sandbox import panel
         window = self.viewer.open()
         self.say("H: help  |  LMB: fire (F) / paint (P)  |  RMB: orbit  |  Space: pause", seconds=10)
         last = time.perf_counter()
