@@ -22,6 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from sim import load_scene  # noqa: E402
+from sim.build.model import ball_mass_inertia  # noqa: E402
 from bench.results_io import figure, machine, save_figure, save_results  # noqa: E402
 from sim.build.model import build_model  # noqa: E402
 from sim.simulation import Simulation, SimulationDiverged  # noqa: E402
@@ -42,7 +43,7 @@ def run_is_stable(overrides, dt, seconds=0.1, frame_hz=200.0):
                                           f"sim.frame_rate_hz={frame_hz!r}"])
     sim = Simulation.from_scene(scene)
     shot = scene.shots[0]
-    ball_mass = shot.density_kg_m3 * 4.0 / 3.0 * math.pi * shot.radius_m ** 3
+    ball_mass, _ = ball_mass_inertia(shot.radius_m, shot.density_kg_m3)
     budget = sim.energies()["total_j"] + 0.5 * ball_mass * float(np.dot(shot.velocity_m_s, shot.velocity_m_s))
     worst = 0.0
     for _ in range(int(round(seconds * frame_hz))):

@@ -256,7 +256,8 @@ def run_elastic(setting: Setting, seconds: float, bar=None) -> dict:
     frames = max(1, round(seconds * scene.sim.frame_rate_hz))
     # E(0) counts the ball too: energies() sees only launched balls, and the first step launches it
     shot = scene.shots[0]
-    ball_mass = shot.density_kg_m3 * 4.0 / 3.0 * math.pi * shot.radius_m ** 3
+    from sim.build.model import ball_mass_inertia
+    ball_mass, _ = ball_mass_inertia(shot.radius_m, shot.density_kg_m3)
     ball_ke = 0.5 * ball_mass * float(np.dot(shot.velocity_m_s, shot.velocity_m_s))
     ball_pe = -ball_mass * float(np.dot(scene.sim.gravity_m_s2, shot.position_m))
     e0, pos, energy = {}, [], []

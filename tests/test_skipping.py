@@ -84,7 +84,7 @@ def test_a_sleeping_element_wakes_when_its_bond_breaks():
     mine = np.flatnonzero((pairs == 0).any(axis=1))  # element 0's bonds, made to break at any strain
     strength = np.ones(sim.model.n_bonds)
     strength[mine] = 0.0
-    st.set_strengths(strength)
+    sim.control.set_strengths(strength)  # straight into the field: no notify_changed, nothing wakes
     st.elem_awake[0] = 1
     st.elem_vel[0] = [0.0, 0.0, 0.5 * sim.scene.sim.sleep_speed_m_s]  # too slow to wake anything itself
     sim.step(2)

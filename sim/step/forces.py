@@ -129,10 +129,3 @@ def bend_exceeds(dir_a, ref_a, dir_b, ref_b, limit):
         out = (ref_a.dot(dir_a) <= 0.0 or ca.dot(ca) > s2 * ref_a.dot(ref_a) * dir_a.dot(dir_a)
                or ref_b.dot(dir_b) <= 0.0 or cb.dot(cb) > s2 * ref_b.dot(ref_b) * dir_b.dot(dir_b))
     return out
-
-
-@ti.func
-def bend_angle(dir_a, ref_a, dir_b, ref_b):
-    """Largest angle, over the two ends, between the bond's reference and current directions, each
-    measured in that end's body frame."""
-    return ti.max(angle_between(ref_a, dir_a), angle_between(ref_b, dir_b))

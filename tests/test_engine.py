@@ -1,0 +1,100 @@
+"""The engine's shape: workspaces reuse compiled kernels, States are interchangeable, and the
+scene is never written at run time (sim/step/workspace.py, state.py, control.py)."""
+import math
+
+import numpy as np
+import pytest
+from conftest import SCENES, cpu_only
+
+from sim import Simulation, load_scene
+from sim.step.workspace import POOL, bond_capacity
+
+
+def make(arch, overrides=()):
+    return Simulation.from_scene(load_scene(SCENES / "two_bonded.toml", list(overrides)), arch=arch, precision="f64")
+
+
+def period(sim, frames=400):
+    """Mean period of the bond's axial oscillation from its upward zero crossings, s."""
+    stretch, times = [], []
+    for _ in range(frames):
+        sim.step_frame()
+        p = sim.state.elem_pos.to_numpy()
+        stretch.append(np.linalg.norm(p[1] - p[0]) - 0.04)
+        times.append(sim.time_s)
+    s, t = np.array(stretch), np.array(times)
+    up = np.flatnonzero((s[:-1] < 0) & (s[1:] >= 0))
+    return np.diff(t[up] - s[up] * (t[up + 1] - t[up]) / (s[up + 1] - s[up])).mean()
+
+
+@cpu_only
+def test_second_simulation_reuses_kernels_with_its_own_constants(arch):
+    """Another stiffness is a run-time value: no new workspace (no compilation), and the period
+    follows the new stiffness (2 pi sqrt(m / 2k))."""
+    first = make(arch)
+    del first
+    made = POOL.made
+    stiff = make(arch, ["material.bond_stiffness_n_m=4e5"])
+    assert POOL.made == made
+    m = stiff.scene.material.density_kg_m3 * 4.0 / 3.0 * math.pi * 0.017 ** 3
+    assert period(stiff) == pytest.approx(2 * math.pi * math.sqrt(m / (2 * 4e5)), rel=1e-4)
+
+
+@cpu_only
+def test_live_simulations_never_share_fields(arch):
+    """Two simulations alive at once get their own workspaces: stepping one leaves the other."""
+    a, b = make(arch), make(arch)
+    assert a.state is not b.state
+    before = b.state.elem_pos.to_numpy()
+    for _ in range(5):
+        a.step_frame()
+    np.testing.assert_array_equal(b.state.elem_pos.to_numpy(), before)
+    a_state = a.state
+    a.close()
+    c = make(arch)  # takes the workspace a gave back, fresh
+    assert c.state is a_state and c.time_s == 0.0
+
+
+@cpu_only
+def test_saved_state_replays_bit_for_bit(arch):
+    """save() / load() restore everything a step reads: stepping on from a loaded state repeats
+    the same trajectory exactly."""
+    sim = make(arch)
+    for _ in range(20):
+        sim.step_frame()
+    saved = sim.state.save()
+    for _ in range(30):
+        sim.step_frame()
+    end = sim.state.to_numpy()
+    sim.state.load(saved)
+    sim.notify_changed("all")
+    for _ in range(30):
+        sim.step_frame()
+    again = sim.state.to_numpy()
+    for key in ("elem_pos", "elem_vel", "elem_quat", "elem_omega"):
+        np.testing.assert_array_equal(again[key], end[key], err_msg=key)
+    assert again["time_s"] == end["time_s"]
+
+
+@cpu_only
+def test_regroup_and_debris_leave_the_scene_alone(arch):
+    scene = load_scene(SCENES / "tiny_wall.toml")
+    sim = Simulation.from_scene(scene, arch=arch)
+    before = (scene.fracture, scene.debris.enabled)
+    sim.regroup(n=2.0)
+    sim.enable_debris(not scene.debris.enabled)
+    assert (scene.fracture, scene.debris.enabled) == before
+    assert sim.fracture_settings.n == 2.0 and sim.debris_enabled != before[1]
+
+
+@cpu_only
+def test_notify_changed_names_what_it_accepts(arch):
+    with pytest.raises(ValueError, match="positions"):
+        make(arch).notify_changed("colour")
+
+
+@pytest.mark.parametrize("n", [0, 1, 63, 64, 65, 1000, 13_000, 13_107, 1_000_000])
+def test_bond_capacity_holds_every_bond_with_little_to_spare(n):
+    cap = bond_capacity(n)
+    assert cap >= max(n, 1) and (n <= 64 or cap <= 1.125 * n + 1)
+    assert bond_capacity(cap) == cap  # a capacity is its own capacity: sizes come in steps
