@@ -233,7 +233,9 @@ class Simulation:
         if spec.strategy == "binary" and self.map is None:
             raise SceneError("the binary strategy needs a brittleness map", "regroup", "fracture.strategy")
         self.grouping = self.fracture.group(spec, self.map)
-        self.control.set_strengths(self.grouping.strength, self.grouping.levels, self.grouping.anchor_strength)
+        anchors = self.grouping.anchor_strength
+        self.control.set_strengths(self.grouping.strength, self.grouping.levels,
+                                   np.ones(self.model.n_elements) if anchors is None else anchors)
         self.solver.notify_changed("strengths")
         self.last_regroup_s = time.perf_counter() - t0
         return self.grouping

@@ -73,3 +73,14 @@ def precision_for(arch: str) -> str:
 
 def tol(arch: str, tight: float, loose: float) -> float:
     return tight if precision_for(arch) == "f64" else loose
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_collection_modifyitems(items):
+    """Run the tests in three blocks: those on the scenes' own backend and precision (cpu, mostly
+    f32), then the `arch` = cpu ones (f64), then the Vulkan ones. Each switch re-initialises Taichi,
+    which drops every compiled kernel; within a block, simulations of one structure share them."""
+    def block(item):
+        arch = getattr(item, "callspec", None) and item.callspec.params.get("arch")
+        return {None: 0, "cpu": 1, "vulkan": 2}[arch]
+    items.sort(key=block)  # stable: file order within a block

@@ -5,8 +5,6 @@ h_i and every anchor's strength (the grouping writes them: `Simulation.regroup`)
 ball slot launches (balls fired). Changing any of these never recompiles a kernel or moves an
 element; tell the solver `notify_changed(...)` where the docstring of a setter says so.
 """
-from __future__ import annotations
-
 import numpy as np
 import taichi as ti
 
@@ -31,22 +29,37 @@ class Control:
 
     def reset(self, scene):
         """The scene's gravity and shots, breaking and sleeping on, no drag. Strengths are kept."""
-        self.gravity[None] = list(map(float, scene.sim.gravity_m_s2))
+        g = [float(x) for x in scene.sim.gravity_m_s2]
+        self._reset(*g, shot_arrays(scene)["launch_time"].astype(np_float()))
+        self.shots_used = len(scene.shots)
+
+    @ti.kernel
+    def _reset(self, gx: float, gy: float, gz: float, launch_time: ti.types.ndarray()):
+        self.gravity[None] = ti.Vector([gx, gy, gz])
         self.breaking_enabled[None] = 1
         self.drag_per_s[None] = 0.0
         self.sleep_enabled[None] = 1
-        self.ball_launch_time.from_numpy(shot_arrays(scene)["launch_time"].astype(np_float()))
-        self.shots_used = len(scene.shots)
+        for k in range(self.ball_launch_time.shape[0]):
+            self.ball_launch_time[k] = launch_time[k]
 
     def set_strengths(self, strength: np.ndarray, level: np.ndarray | None = None,
                       anchor_strength: np.ndarray | None = None):
-        """New p_i (and levels, and anchor strengths); padding slots past the bonds get p = 1."""
+        """New p_i (and levels, and anchor strengths); padding slots past the bonds get p = 1.
+        What is None is kept."""
         f = np_float()
-        if anchor_strength is not None:
-            self.elem_anchor_strength.from_numpy(np.asarray(anchor_strength, dtype=f))
-        self.bond_strength.from_numpy(_padded(strength, self.bond_capacity, 1.0, f))
-        if level is not None:
-            self.bond_level.from_numpy(_padded(level, self.bond_capacity, 0, np.int32))
+        keep = np.zeros(0, np.int32)
+        self._set(_padded(strength, self.bond_capacity, 1.0, f),
+                  keep if level is None else _padded(level, self.bond_capacity, 0, np.int32),
+                  np.zeros(0, f) if anchor_strength is None else np.asarray(anchor_strength, dtype=f))
+
+    @ti.kernel
+    def _set(self, strength: ti.types.ndarray(), level: ti.types.ndarray(), anchor: ti.types.ndarray()):
+        for m in range(self.bond_capacity):
+            self.bond_strength[m] = strength[m]
+            if level.shape[0] > 0:
+                self.bond_level[m] = level[m]
+        for i in range(anchor.shape[0]):
+            self.elem_anchor_strength[i] = anchor[i]
 
     def strengths(self, n_bonds: int):
         """(p_i, h_i, anchor p) as numpy arrays, without the padding slots."""

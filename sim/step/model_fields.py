@@ -6,8 +6,6 @@ settled wall's strains and directions, `sim.step.settle`); and every physical co
 scene as a run-time value (`Params`), so a second simulation with another material, floor, time
 step or element size reuses the compiled kernels.
 """
-from __future__ import annotations
-
 import numpy as np
 import taichi as ti
 
@@ -68,6 +66,10 @@ def param_values(scene, elem_radius: float, n_bonds: int) -> dict:
     }
 
 
+FLOAT_PARAMS = tuple(name for name, (dtype, _) in PARAMS.items() if dtype is float)
+INT_PARAMS = tuple(name for name, (dtype, _) in PARAMS.items() if dtype is not float)
+
+
 @ti.data_oriented
 class Params:
     """The run-time constants of `PARAMS`, one 0-D field each (read as `params.k_c[None]`)."""
@@ -75,10 +77,20 @@ class Params:
     def __init__(self):
         for name, (dtype, _doc) in PARAMS.items():
             setattr(self, name, ti.field(dtype, ()))
+        self._float_fields = [getattr(self, name) for name in FLOAT_PARAMS]
+        self._int_fields = [getattr(self, name) for name in INT_PARAMS]
 
     def assign(self, values: dict):
-        for name, value in values.items():
-            getattr(self, name)[None] = value
+        """Write them all in one kernel launch (a per-field write compiles a kernel per field)."""
+        self._write(np.array([values[n] for n in FLOAT_PARAMS], dtype=np_float()),
+                    np.array([values[n] for n in INT_PARAMS], dtype=np.int32))
+
+    @ti.kernel
+    def _write(self, floats: ti.types.ndarray(), ints: ti.types.ndarray()):
+        for k in ti.static(range(len(FLOAT_PARAMS))):
+            self._float_fields[k][None] = floats[k]
+        for k in ti.static(range(len(INT_PARAMS))):
+            self._int_fields[k][None] = ints[k]
 
     def to_dict(self) -> dict:
         return {name: getattr(self, name)[None] for name in PARAMS}
@@ -110,33 +122,42 @@ class ModelFields:
         self.elem_anchor_ref = ti.Vector.field(3, float, n)
 
     def upload(self, model: Model):
-        """Write a model of these sizes (its bonds padded to the capacity) and its constants."""
+        """Write a model of these sizes (its bonds padded to the capacity), its constants, and the
+        packing as the breaking reference (zero strain and twist; settling replaces it)."""
         f, mb, m = np_float(), self.bond_capacity, model.n_bonds
         self.params.assign(param_values(model.scene, model.elem_radius, m))
-        self.elem_inv_mass.from_numpy((1.0 / model.elem_mass).astype(f))
-        self.elem_inv_inertia.from_numpy((1.0 / model.elem_inertia).astype(f))
-        self.bond_pairs.from_numpy(_pad(model.bond_pairs.reshape(-1, 2), mb, np.int32))
         attach = model.bond_attach.reshape(-1, 2, 3)
-        self.bond_attach_a.from_numpy(_pad(attach[:, 0], mb, f))
-        self.bond_attach_b.from_numpy(_pad(attach[:, 1], mb, f))
-        self.bond_rest_length.from_numpy(_pad(model.bond_rest_length, mb, f))
         offset, bond, side = model.adjacency
-        self.adj_offset.from_numpy(offset.astype(np.int32))
-        self.adj_bond.from_numpy(_pad(bond, 2 * mb, np.int32))
-        self.adj_side.from_numpy(_pad(side, 2 * mb, np.int32))
-        self.elem_anchor_point.from_numpy(model.elem_pos0.astype(f))
-        self.clear_reference(model)
+        # one kernel for every field (per-field from_numpy would compile one kernel each)
+        self._upload((1.0 / model.elem_mass).astype(f), (1.0 / model.elem_inertia).astype(f),
+                     model.elem_pos0.astype(f), _pad(model.bond_pairs.reshape(-1, 2), mb, np.int32),
+                     _pad(attach[:, 0], mb, f), _pad(attach[:, 1], mb, f), _pad(model.bond_rest_length, mb, f),
+                     offset.astype(np.int32), _pad(bond, 2 * mb, np.int32), _pad(side, 2 * mb, np.int32))
 
-    def clear_reference(self, model: Model):
-        """The packing as the breaking reference (no settling): zero strain and twist."""
-        f, mb = np_float(), self.bond_capacity
-        attach = np.zeros((mb, 2, 3), f)
-        attach[: model.n_bonds] = model.bond_attach.reshape(-1, 2, 3)
-        self.bond_ref_strain.fill(0.0)
-        self.bond_ref_dir_a.from_numpy(attach[:, 0].copy())
-        self.bond_ref_dir_b.from_numpy(attach[:, 1].copy())
-        self.bond_ref_twist.fill(0.0)
-        self.elem_anchor_ref.from_numpy(model.elem_pos0.astype(f))
+    @ti.kernel
+    def _upload(self, inv_mass: ti.types.ndarray(), inv_inertia: ti.types.ndarray(), pos0: ti.types.ndarray(),
+                pairs: ti.types.ndarray(), attach_a: ti.types.ndarray(), attach_b: ti.types.ndarray(),
+                rest: ti.types.ndarray(), offset: ti.types.ndarray(), adj_bond: ti.types.ndarray(),
+                adj_side: ti.types.ndarray()):
+        for i in range(self.n_elements):
+            self.elem_inv_mass[i] = inv_mass[i]
+            self.elem_inv_inertia[i] = inv_inertia[i]
+            self.elem_anchor_point[i] = ti.Vector([pos0[i, 0], pos0[i, 1], pos0[i, 2]])
+            self.elem_anchor_ref[i] = self.elem_anchor_point[i]
+        for i in range(self.n_elements + 1):
+            self.adj_offset[i] = offset[i]
+        for m in range(self.bond_capacity):
+            self.bond_pairs[m] = ti.Vector([pairs[m, 0], pairs[m, 1]])
+            self.bond_attach_a[m] = ti.Vector([attach_a[m, 0], attach_a[m, 1], attach_a[m, 2]])
+            self.bond_attach_b[m] = ti.Vector([attach_b[m, 0], attach_b[m, 1], attach_b[m, 2]])
+            self.bond_rest_length[m] = rest[m]
+            self.bond_ref_strain[m] = 0.0
+            self.bond_ref_dir_a[m] = self.bond_attach_a[m]  # body-frame a -> b at rest (a scale of it)
+            self.bond_ref_dir_b[m] = self.bond_attach_b[m]
+            self.bond_ref_twist[m] = 0.0
+        for e in range(2 * self.bond_capacity):
+            self.adj_bond[e] = adj_bond[e]
+            self.adj_side[e] = adj_side[e]
 
     REFERENCE = ("bond_ref_strain", "bond_ref_dir_a", "bond_ref_dir_b", "bond_ref_twist", "elem_anchor_ref")
 

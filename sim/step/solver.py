@@ -122,10 +122,16 @@ class Solver:
     # ------------------------------------------------------------------ public
     def start(self):
         """A fresh run on the state as it is now (the bond loop holds every intact bond)."""
-        self.scratch.grid_builds[None] = 0
-        self.scratch.bond_compactions[None] = 0
-        self.scratch.nbr_overflow[None] = 0
+        self._clear_counters()
         self.notify_changed("all")
+
+    @ti.kernel
+    def _clear_counters(self):
+        sc = self.scratch
+        sc.grid_builds[None] = 0
+        sc.bond_compactions[None] = 0
+        sc.nbr_overflow[None] = 0
+        sc.grid_stale[None] = 1
 
     def notify_changed(self, what: str):
         """Tell the solver what was written from outside its kernels, so it recomputes what depends
@@ -135,12 +141,19 @@ class Solver:
         if what not in self.CHANGES:
             raise ValueError(f"notify_changed({what!r}): not one of {', '.join(self.CHANGES)}")
         self.forces_valid = False  # every change reaches the forces Verlet's first half kick uses
-        if what in ("positions", "all"):
+        # one launch: the neighbour lists (positions), the bond loop (bonds), the sleepers (all
+        # but balls, which wake what they come near: sleepers rest under the old forces)
+        self._changed(int(what in ("positions", "all")), int(what in ("bonds", "all")), int(what != "balls"))
+
+    @ti.kernel
+    def _changed(self, positions: ti.i32, bonds: ti.i32, wake: ti.i32):
+        if positions:
             self.scratch.grid_stale[None] = 1
-        if what in ("bonds", "all"):
+        if bonds:
             self._list_intact_bonds()
-        if what != "balls":
-            self.state.elem_awake.fill(1)  # sleepers rest under the old forces
+        if wake:
+            for i in range(self.n):
+                self.state.elem_awake[i] = 1
 
     def step(self, count: int = 1):
         feed = self.control.debris_feed_on
@@ -174,16 +187,17 @@ class Solver:
         for i in range(self.n):
             md.elem_anchor_ref[i] = s.elem_pos[i]
 
-    @ti.kernel
+    @ti.func
     def _list_intact_bonds(self):
+        """The bond loop's list: every intact bond, in index order (as compaction keeps it); a
+        serial task of its own (inside an `if`)."""
         sc = self.scratch
-        ti.loop_config(serialize=True)  # in index order, as compaction keeps it
+        count = 0
         for m in range(self.m):
-            if m == 0:
-                sc.n_active_bonds[None] = 0
             if self.state.bond_intact[m]:
-                sc.bond_active[sc.n_active_bonds[None]] = m
-                sc.n_active_bonds[None] += 1
+                sc.bond_active[count] = m
+                count += 1
+        sc.n_active_bonds[None] = count
         sc.bonds_broken_pending[None] = 0
 
     # ------------------------------------------------------------------ kernels

@@ -10,8 +10,6 @@ the Solver's scratch (grid, neighbour lists, bond loop list) in `sim.step.solver
 `save()` / `load()` / `copy_from()` make States interchangeable: after loading, tell the solver
 `notify_changed("all")`. Fields use the runtime's default float type (`sim.step.runtime`).
 """
-from __future__ import annotations
-
 import numpy as np
 import taichi as ti
 
@@ -72,52 +70,69 @@ class State:
     def reset(self, model: Model, bond_count: int):
         """The packed wall at rest, every bond and anchor intact, the scene's balls not yet launched."""
         f = np_float()
-        n, mb = self.n_elements, self.bond_capacity
-        self.elem_pos.from_numpy(model.elem_pos0.astype(f))
-        self.elem_vel.from_numpy(model.elem_vel0.astype(f))
-        self.elem_omega.from_numpy(model.elem_omega0.astype(f))
-        self.elem_quat.from_numpy(np.tile(np.array([1.0, 0.0, 0.0, 0.0], f), (n, 1)))
-        self.elem_force.fill(0.0)
-        self.elem_torque.fill(0.0)
-        intact = np.zeros(mb, dtype=np.int32)
-        intact[:bond_count] = 1  # the padding slots past the model's bonds never hold
-        self.n_bonds = bond_count
-        self.bond_intact.from_numpy(intact)
-        self.bond_broken_by.fill(0)
-        self.bond_broken_time.fill(np.inf)
-        self.bond_break_energy.fill(0.0)
-        anchored = np.zeros(n, dtype=np.int32)
+        anchored = np.zeros(self.n_elements, dtype=np.int32)
         anchored[model.anchor_elem] = 1
-        self.elem_anchored.from_numpy(anchored)
         shots = shot_arrays(model.scene)
-        self.ball_pos.from_numpy(shots["pos"].astype(f))
-        self.ball_vel.from_numpy(shots["vel"].astype(f))
-        self.ball_quat.from_numpy(np.tile(np.array([1.0, 0.0, 0.0, 0.0], f), (self.n_balls, 1)))
-        self.ball_omega.fill(0.0)
-        self.ball_force.fill(0.0)
-        self.ball_torque.fill(0.0)
-        self.ball_radius.from_numpy(shots["radius"].astype(f))
-        self.ball_inv_mass.from_numpy((1.0 / shots["mass"]).astype(f))
-        self.ball_inv_inertia.from_numpy((1.0 / shots["inertia"]).astype(f))
-        self.ball_active.fill(0)
-        self.elem_contact_peak.fill(0.0)
-        self.elem_awake.fill(1)
-        self.elem_wake.fill(0)
-        self.elem_still_steps.fill(0)
+        self.n_bonds = bond_count
+        self.steps = 0
+        # one kernel writes every field (per-field from_numpy / fill would compile one kernel each)
+        self._reset(model.elem_pos0.astype(f), model.elem_vel0.astype(f), model.elem_omega0.astype(f), anchored,
+                    shots["pos"].astype(f), shots["vel"].astype(f), shots["radius"].astype(f),
+                    (1.0 / shots["mass"]).astype(f), (1.0 / shots["inertia"]).astype(f), bond_count)
+
+    @ti.kernel
+    def _reset(self, pos: ti.types.ndarray(), vel: ti.types.ndarray(), omega: ti.types.ndarray(),
+               anchored: ti.types.ndarray(), ball_pos: ti.types.ndarray(), ball_vel: ti.types.ndarray(),
+               ball_radius: ti.types.ndarray(), ball_inv_mass: ti.types.ndarray(),
+               ball_inv_inertia: ti.types.ndarray(), bond_count: ti.i32):
+        zero = ti.Vector([0.0, 0.0, 0.0])
+        for i in range(self.n_elements):
+            self.elem_pos[i] = ti.Vector([pos[i, 0], pos[i, 1], pos[i, 2]])
+            self.elem_vel[i] = ti.Vector([vel[i, 0], vel[i, 1], vel[i, 2]])
+            self.elem_omega[i] = ti.Vector([omega[i, 0], omega[i, 1], omega[i, 2]])
+            self.elem_quat[i] = ti.Vector([1.0, 0.0, 0.0, 0.0])
+            self.elem_force[i] = zero
+            self.elem_torque[i] = zero
+            self.elem_anchored[i] = anchored[i]
+            self.elem_contact_peak[i] = 0.0
+            self.elem_awake[i] = 1
+            self.elem_wake[i] = 0
+            self.elem_still_steps[i] = 0
+        for m in range(self.bond_capacity):
+            self.bond_intact[m] = 1 if m < bond_count else 0  # the padding slots never hold
+            self.bond_broken_by[m] = 0
+            self.bond_broken_time[m] = ti.math.inf
+            self.bond_break_energy[m] = 0.0
+        for k in range(self.n_balls):
+            self.ball_pos[k] = ti.Vector([ball_pos[k, 0], ball_pos[k, 1], ball_pos[k, 2]])
+            self.ball_vel[k] = ti.Vector([ball_vel[k, 0], ball_vel[k, 1], ball_vel[k, 2]])
+            self.ball_quat[k] = ti.Vector([1.0, 0.0, 0.0, 0.0])
+            self.ball_omega[k] = zero
+            self.ball_force[k] = zero
+            self.ball_torque[k] = zero
+            self.ball_radius[k] = ball_radius[k]
+            self.ball_inv_mass[k] = ball_inv_mass[k]
+            self.ball_inv_inertia[k] = ball_inv_inertia[k]
+            self.ball_active[k] = 0
         self.time[None] = 0.0
         self.step_index[None] = 0
-        self.steps = 0
 
     def place_ball(self, slot: int, position, velocity, radius_m: float, mass_kg: float, inertia_kg_m2: float):
         """Put a ball, not yet launched, into a slot (its launch time is the Control's)."""
+        p, v = [float(x) for x in position], [float(x) for x in velocity]
+        self._place_ball(int(slot), *p, *v, float(radius_m), 1.0 / float(mass_kg), 1.0 / float(inertia_kg_m2))
+
+    @ti.kernel
+    def _place_ball(self, slot: ti.i32, px: float, py: float, pz: float, vx: float, vy: float, vz: float,
+                    radius: float, inv_mass: float, inv_inertia: float):
         self.ball_active[slot] = 0
-        self.ball_pos[slot] = list(map(float, position))
-        self.ball_vel[slot] = list(map(float, velocity))
-        self.ball_quat[slot] = [1.0, 0.0, 0.0, 0.0]
-        self.ball_omega[slot] = [0.0, 0.0, 0.0]
-        self.ball_radius[slot] = float(radius_m)
-        self.ball_inv_mass[slot] = 1.0 / float(mass_kg)
-        self.ball_inv_inertia[slot] = 1.0 / float(inertia_kg_m2)
+        self.ball_pos[slot] = ti.Vector([px, py, pz])
+        self.ball_vel[slot] = ti.Vector([vx, vy, vz])
+        self.ball_quat[slot] = ti.Vector([1.0, 0.0, 0.0, 0.0])
+        self.ball_omega[slot] = ti.Vector([0.0, 0.0, 0.0])
+        self.ball_radius[slot] = radius
+        self.ball_inv_mass[slot] = inv_mass
+        self.ball_inv_inertia[slot] = inv_inertia
 
     # --- interchangeable states ---------------------------------------------------------------
     def save(self) -> dict:
@@ -149,20 +164,53 @@ class State:
             getattr(self, name).from_numpy(pose[name])
 
     def to_numpy(self) -> dict:
-        """The dynamic state as numpy arrays (bond arrays without the padding slots)."""
+        """The dynamic state as numpy arrays (bond arrays without the padding slots), copied out by
+        one kernel (a per-field to_numpy compiles one kernel each)."""
+        f, n, mb, b = np_float(), self.n_elements, self.bond_capacity, self.n_balls
+        out = {"elem_pos": np.empty((n, 3), f), "elem_vel": np.empty((n, 3), f), "elem_quat": np.empty((n, 4), f),
+               "elem_omega": np.empty((n, 3), f), "bond_intact": np.empty(mb, np.int32),
+               "bond_broken_by": np.empty(mb, np.int32), "bond_broken_time": np.empty(mb, f),
+               "bond_break_energy": np.empty(mb, f), "elem_anchored": np.empty(n, np.int32),
+               "ball_pos": np.empty((b, 3), f), "ball_vel": np.empty((b, 3), f), "ball_quat": np.empty((b, 4), f),
+               "ball_omega": np.empty((b, 3), f), "ball_active": np.empty(b, np.int32), "ball_radius": np.empty(b, f),
+               "ball_mass": np.empty(b, f), "time_s": np.empty(1, f)}
+        self._export(*out.values())
         m = self.n_bonds
-        return {
-            "time_s": float(self.time[None]),
-            "elem_pos": self.elem_pos.to_numpy(), "elem_vel": self.elem_vel.to_numpy(),
-            "elem_quat": self.elem_quat.to_numpy(), "elem_omega": self.elem_omega.to_numpy(),
-            "bond_intact": self.bond_intact.to_numpy()[:m].astype(bool),
-            "bond_broken_by": self.bond_broken_by.to_numpy()[:m],
-            "bond_broken_time": self.bond_broken_time.to_numpy()[:m],
-            "bond_break_energy": self.bond_break_energy.to_numpy()[:m],
-            "elem_anchored": self.elem_anchored.to_numpy().astype(bool),
-            "ball_pos": self.ball_pos.to_numpy(), "ball_vel": self.ball_vel.to_numpy(),
-            "ball_quat": self.ball_quat.to_numpy(), "ball_omega": self.ball_omega.to_numpy(),
-            "ball_active": self.ball_active.to_numpy().astype(bool),
-            "ball_radius": self.ball_radius.to_numpy(),
-            "ball_mass": 1.0 / self.ball_inv_mass.to_numpy(),
-        }
+        for key in ("bond_intact", "bond_broken_by", "bond_broken_time", "bond_break_energy"):
+            out[key] = out[key][:m]
+        for key in ("bond_intact", "elem_anchored", "ball_active"):
+            out[key] = out[key].astype(bool)
+        out["time_s"] = float(out["time_s"][0])
+        return out
+
+    @ti.kernel
+    def _export(self, pos: ti.types.ndarray(), vel: ti.types.ndarray(), quat: ti.types.ndarray(),
+                omega: ti.types.ndarray(), intact: ti.types.ndarray(), broken_by: ti.types.ndarray(),
+                broken_time: ti.types.ndarray(), break_energy: ti.types.ndarray(), anchored: ti.types.ndarray(),
+                ball_pos: ti.types.ndarray(), ball_vel: ti.types.ndarray(), ball_quat: ti.types.ndarray(),
+                ball_omega: ti.types.ndarray(), ball_active: ti.types.ndarray(), ball_radius: ti.types.ndarray(),
+                ball_mass: ti.types.ndarray(), time: ti.types.ndarray()):
+        for i in range(self.n_elements):
+            for c in ti.static(range(3)):
+                pos[i, c] = self.elem_pos[i][c]
+                vel[i, c] = self.elem_vel[i][c]
+                omega[i, c] = self.elem_omega[i][c]
+            for c in ti.static(range(4)):
+                quat[i, c] = self.elem_quat[i][c]
+            anchored[i] = self.elem_anchored[i]
+        for m in range(self.bond_capacity):
+            intact[m] = self.bond_intact[m]
+            broken_by[m] = self.bond_broken_by[m]
+            broken_time[m] = self.bond_broken_time[m]
+            break_energy[m] = self.bond_break_energy[m]
+        for k in range(self.n_balls):
+            for c in ti.static(range(3)):
+                ball_pos[k, c] = self.ball_pos[k][c]
+                ball_vel[k, c] = self.ball_vel[k][c]
+                ball_omega[k, c] = self.ball_omega[k][c]
+            for c in ti.static(range(4)):
+                ball_quat[k, c] = self.ball_quat[k][c]
+            ball_active[k] = self.ball_active[k]
+            ball_radius[k] = self.ball_radius[k]
+            ball_mass[k] = 1.0 / self.ball_inv_mass[k]
+        time[0] = self.time[None]
