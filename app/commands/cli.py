@@ -139,7 +139,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _cmd_app(args) -> int:
-    from app.sandbox.sandbox import app_command
+    from app.commands.app import app_command
     return app_command(args)
 
 

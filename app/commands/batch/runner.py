@@ -23,7 +23,6 @@ from typing import Optional
 
 from sim.scene import SceneError
 
-import app
 from app.commands.batch.report import report, write_outputs
 from app.commands.batch.runs import Batch, BatchRun, load_batch
 
@@ -157,7 +156,7 @@ def _job_env(jobs: int) -> dict:
     env["SHATTERBOX_CPU_THREADS"] = threads
     env.setdefault("LP_NUM_THREADS", threads)  # lavapipe's render threads (software Vulkan)
     env["PYTHONUNBUFFERED"] = "1"  # a live log, to follow a long run
-    package_root = str(Path(app.__file__).resolve().parents[1])  # the folder that holds `app`, from any cwd
+    package_root = str(Path(__file__).resolve().parents[3])  # the folder that holds `app`, from any cwd
     env["PYTHONPATH"] = os.pathsep.join(p for p in (package_root, env.get("PYTHONPATH")) if p)
     return env
 
