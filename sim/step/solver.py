@@ -39,7 +39,8 @@ def uses_serial_loop(scene, n_elements: int) -> bool:
     from sim.step.runtime import current_arch
     loop = scene.sim.step_loop
     if loop == "auto":
-        return current_arch() in ("x64", "arm64") and n_elements <= scene.sim.serial_max_elements
+        cpu = current_arch() in ("x64", "arm64")
+        return n_elements <= (scene.sim.serial_max_elements if cpu else scene.sim.gpu_serial_max_elements)
     return loop == "serial"
 
 
