@@ -49,6 +49,7 @@ def wall_centre_pixel(app):
     return x, y
 
 
+@pytest.mark.slow
 def test_screenshot_shows_the_wall_and_the_panel(app):
     app.move(W - 20, 20)
     app.key("s")
@@ -80,6 +81,7 @@ def test_paint_stroke_regroups_without_moving_elements(app):
     assert after["color_mode"] == "map" and after["paused"]
 
 
+@pytest.mark.slow
 def test_click_fires_a_ball_that_breaks_the_wall_while_recording(app):
     cx, cy = wall_centre_pixel(app)
     app.move(cx + 50, cy - 40)

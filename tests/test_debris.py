@@ -88,6 +88,7 @@ def test_more_energy_gives_finer_debris(arch):
     assert 1e-4 < small["scale"].min() and big["scale"].max() < 1.0  # unclamped, so the ratio is exact
 
 
+@pytest.mark.slow
 def test_debris_do_not_change_the_elements():
     off = wall_debris("cpu", ["debris.enabled=false"])
     on = wall_debris("cpu", [])
@@ -174,6 +175,7 @@ print(json.dumps(out))
 """
 
 
+@pytest.mark.slow
 def test_debris_off_launch_no_kernel():
     proc = subprocess.run([sys.executable, "-c", LAUNCH_COUNT, str(SCENES / "tiny_wall.toml")],
                           cwd=ROOT, capture_output=True, text=True, timeout=300)

@@ -100,17 +100,16 @@ def test_bond_capacity_holds_every_bond_with_little_to_spare(n):
     assert bond_capacity(cap) == cap  # a capacity is its own capacity: sizes come in steps
 
 
-def test_a_handful_of_elements_steps_serially_and_matches_the_parallel_loop(arch):
-    """auto: a two-element scene is stepped a frame per launch on every backend (GPUs too: fewer
-    dispatches), with the same result as the parallel loop."""
+def test_the_serial_loop_is_refused_off_the_cpu(arch):
+    """A GPU backend ends a long serial loop early (Vulkan ran 120 of 2000 steps): the serial loop
+    is a CPU loop, asked for elsewhere it is a scene error; auto picks the parallel loop there."""
     from conftest import precision_for
-    runs = {}
-    for loop in ("auto", "parallel"):
-        sim = Simulation.from_scene(load_scene(SCENES / "two_bonded.toml", [f'sim.step_loop="{loop}"']),
-                                    arch=arch, precision=precision_for(arch))
-        for _ in range(20):
-            sim.step_frame()
-        runs[loop] = (sim.solver.serial, sim.state.to_numpy())
-    assert runs["auto"][0] and not runs["parallel"][0]
-    for key in ("elem_pos", "elem_vel", "elem_quat", "elem_omega"):
-        np.testing.assert_allclose(runs["auto"][1][key], runs["parallel"][1][key], rtol=0, atol=1e-12, err_msg=key)
+    from sim.scene import SceneError
+    scene = load_scene(SCENES / "two_bonded.toml", ['sim.step_loop="serial"'])
+    if arch == "cpu":
+        assert Simulation.from_scene(scene, arch=arch, precision="f64").solver.serial
+        return
+    with pytest.raises(SceneError, match="sim.step_loop"):
+        Simulation.from_scene(scene, arch=arch, precision=precision_for(arch))
+    auto = Simulation.from_scene(load_scene(SCENES / "two_bonded.toml"), arch=arch, precision=precision_for(arch))
+    assert not auto.solver.serial

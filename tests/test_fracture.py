@@ -121,6 +121,7 @@ def test_every_shipped_scene_loads_and_map_scenes_aim_at_brittle_pixels():
             assert not bmap.is_hard(u, v).any(), f"{path.name}: a shot is aimed at the hard region"
 
 
+@pytest.mark.slow
 def test_anchors_under_the_brittle_region_let_go_first():
     """The kernel breaks each anchor at its own strength: pushed sideways, a tiny wall under the
     silhouette map (feet hard, the floor between them brittle) loses anchors only under the brittle

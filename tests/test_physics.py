@@ -36,6 +36,7 @@ def test_free_fall(arch):
     assert vy == pytest.approx(-9.81 * t, rel=tol(arch, 1e-10, 1e-5))
 
 
+@pytest.mark.slow
 @cpu_only
 def test_local_damping_spares_free_fall_and_damps_a_bond(arch):
     """Cundall's local damping acts on the bond and contact forces, not on the weight: free fall is
@@ -60,6 +61,7 @@ def test_local_damping_spares_free_fall_and_damps_a_bond(arch):
     assert later < 0.8 * first   # damped (undamped, the test_bond_axial_oscillation_period bond keeps its amplitude)
 
 
+@pytest.mark.slow
 def test_bond_axial_oscillation_period(arch):
     scene = load_scene(SCENES / "two_bonded.toml")
     sim = make_sim(scene, arch)
@@ -184,6 +186,7 @@ def _momenta(snap, model):
     return p, L
 
 
+@pytest.mark.slow
 def test_momentum_conserved_in_breaking_impact(arch):
     scene = _small_wall(shot_speed=12.0)
     sim = make_sim(scene, arch)
@@ -202,6 +205,7 @@ def test_momentum_conserved_in_breaking_impact(arch):
     assert np.linalg.norm(L1 - L0) / lever < tol(arch, 1e-9, 3e-4)
 
 
+@pytest.mark.slow
 def test_energy_conserved_without_damping(arch):
     scene = _small_wall(shot_speed=2.0, damping=False, breakable=False)
     sim = make_sim(scene, arch)
@@ -247,6 +251,7 @@ def test_floor_restitution_of_a_dropped_element(arch):
     assert v[1] == pytest.approx(expected, rel=tol(arch, 2e-3, 5e-3))
 
 
+@pytest.mark.slow
 def test_ball_rests_on_the_floor_at_static_equilibrium(arch):
     """A ball (a single large element) settles where the floor spring carries its weight."""
     from sim import Scene, Shot, SimSpec, ElementsSpec

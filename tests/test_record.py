@@ -127,6 +127,7 @@ def test_cli_colour_modes_match_the_renderer():
     assert COLOR_MODES == RENDER_MODES
 
 
+@pytest.mark.slow
 def test_camera_and_debris_flags(offscreen, scene_file, tmp_path):
     out = tmp_path / "view.mp4"
     proc = record(scene_file, "--frames", 2, "--size", f"{W}x{H}", "--out", out, "--quiet", "--debris",

@@ -4,6 +4,7 @@ of rebuilding every step (to float rounding) and are rebuilt far less often; a s
 sleeps, a ball wakes only the elements it disturbs, and sleeping leaves an impact's outcome within
 tolerance of the run without it."""
 import numpy as np
+import pytest
 from conftest import SCENES
 
 from sim import Simulation, load_scene
@@ -66,6 +67,7 @@ def test_settled_wall_sleeps_and_a_ball_wakes_only_what_it_disturbs():
     assert moved[~awake].max() == 0.0  # a sleeping element does not move at all
 
 
+@pytest.mark.slow
 def test_sleeping_keeps_an_impact_within_tolerance():
     slow = ["wall.settle_s=0.01"]
     on = run(ELASTIC + slow + ["sim.sleep=true"], frames=8)
@@ -117,6 +119,7 @@ def test_a_loaded_bond_wakes_its_sleeping_end():
     assert len(woken[0.25]) >= 1 and len(woken[1.0]) == 0
 
 
+@pytest.mark.slow
 def test_compaction_drops_broken_bonds_and_changes_nothing():
     # the tiny wall breaks under its ball: compacting the bond list must leave the same result
     # (the same intact bonds, visited in the same order), with the broken bonds out of the loop

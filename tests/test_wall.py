@@ -28,6 +28,7 @@ def test_wall_stands_without_shots(standing):
     assert s["max_speed_m_s"] < 0.05
 
 
+@pytest.mark.slow
 def test_wall_breaks_into_fragments_when_shot():
     shots = [Shot(time_s=0.0, position_m=(0.0, 0.6, 0.2), velocity_m_s=(0.0, 0.0, -15.0), radius_m=0.08)]
     sim = Simulation.from_scene(Scene(wall=WallSpec(**STRIP), shots=shots, sim=SimSpec(frame_rate_hz=20.0)),

@@ -37,10 +37,15 @@ NEIGHBOUR_CAPACITY = 48
 def uses_serial_loop(scene, n_elements: int) -> bool:
     """Whether steps run serially, a frame per launch (see SimSpec.step_loop)."""
     from sim.step.runtime import current_arch
-    loop = scene.sim.step_loop
+    loop, cpu = scene.sim.step_loop, current_arch() in ("x64", "arm64")
+    if loop == "serial" and not cpu:
+        # a GPU backend ends a long serial loop early without an error (on Vulkan 120 of 2000 steps
+        # of one launch ran): refuse rather than give a wrong answer
+        from sim.scene.spec import SceneError
+        raise SceneError(f"sim.step_loop = \"serial\" runs on CPU backends only, not on {current_arch()}; "
+                         f"use \"auto\" or \"parallel\"", scene.name, "sim.step_loop")
     if loop == "auto":
-        cpu = current_arch() in ("x64", "arm64")
-        return n_elements <= (scene.sim.serial_max_elements if cpu else scene.sim.gpu_serial_max_elements)
+        return cpu and n_elements <= scene.sim.serial_max_elements
     return loop == "serial"
 
 
