@@ -2,9 +2,11 @@
 
 Runs, in one process and in this order: the default scene (first simulation: builds, compiles,
 settles), the same scene with another material (a second simulation: reuses the compiled kernels
-where the engine allows it), a reset, and the step time of both scenes; then a two-element scene
-and the same with another stiffness (what the physics tests do). Writes
-bench/results/compile_once.json.
+where the engine allows it), a reset, the step time of the default wall and of a 8192-element wall on
+the parallel loop with every element awake, then a two-element scene and the same with another
+stiffness (what the physics tests do). Writes bench/results/compile_once.json (one entry per
+--label). Start times include the first frame; with an empty Taichi cache
+(TI_OFFLINE_CACHE_FILE_PATH=an empty folder) they include every compile.
 
     python bench/compile_once.py [--label NAME] [--steps 400]
 
@@ -53,12 +55,19 @@ def main(argv=None) -> int:
         return 1e3 * t / args.steps
 
     first, row["default_first_start_s"] = start(scenes / "default.toml")
-    row["default_step_ms"] = step_ms(first)
     del first
     second, row["default_second_start_s"] = start(scenes / "default.toml", ["material.bond_stiffness_n_m=1.2e5"])
     _, row["default_reset_s"] = timed(second.reset)
-    row["default_second_step_ms"] = step_ms(second)
     del second
+    # step time with every element awake (a settled wall asleep costs next to nothing): the default
+    # wall (serial loop on a CPU) and a 4x bigger one on the parallel loop
+    awake, _ = start(scenes / "default.toml", ["sim.sleep=false"])
+    row["default_step_ms"] = step_ms(awake)
+    del awake
+    big, _ = start(scenes / "default.toml", ["sim.sleep=false", 'sim.step_loop="parallel"', "wall.elements=8192",
+                                             "wall.size_m=[2.0, 2.0, 0.08]", "wall.settle_s=0.0"])
+    row["big_parallel_step_ms"] = step_ms(big)
+    del big
     a, row["tiny_first_start_s"] = start(tests / "two_bonded.toml")
     del a
     b, row["tiny_second_start_s"] = start(tests / "two_bonded.toml", ["material.bond_stiffness_n_m=2e5"])
