@@ -97,7 +97,7 @@ def _explicit_elements(scene: Scene):
     vel = np.asarray(e.velocities_m_s, dtype=np.float64).reshape(-1, 3) if e.velocities_m_s else np.zeros((n, 3))
     omega = np.asarray(e.angular_velocities_rad_s, dtype=np.float64).reshape(-1, 3) if e.angular_velocities_rad_s else np.zeros((n, 3))
     r = e.radius_m
-    mass = np.full(n, scene.material.density_kg_m3 * 4.0 / 3.0 * math.pi * r ** 3)
+    mass = np.full(n, ball_mass_inertia(r, scene.material.density_kg_m3)[0])
     return pos, vel, omega, r, mass, None, None, None
 
 
@@ -134,17 +134,22 @@ def build_model(scene: Scene, with_cells: bool = True, progress=None) -> Model:
         info.update(packing_iterations=packing.iterations, elements_removed=packing.removed)
     return Model(
         scene=scene, elem_pos0=pos, elem_vel0=vel, elem_omega0=omega, elem_radius=r, elem_mass=mass,
-        elem_inertia=0.4 * mass * r * r, bond_pairs=pairs, bond_rest_length=rest_length, bond_attach=attach,
+        elem_inertia=sphere_inertia(mass, r), bond_pairs=pairs, bond_rest_length=rest_length, bond_attach=attach,
         bond_strength=np.asarray(scene.bonds.strength, dtype=np.float64) if scene.bonds.strength else np.ones(len(pairs)), bond_level=np.zeros(len(pairs), dtype=np.int32),
         adjacency=bond_adjacency(pairs, len(pos)), anchor_elem=anchors, box_lo=box_lo, box_hi=box_hi, cells=cells,
         packing=packing, info=info,
     )
 
 
+def sphere_inertia(mass_kg, radius_m):
+    """Moment of inertia of a solid sphere, 2/5 m r^2, kg m^2 (elements and balls alike)."""
+    return 0.4 * mass_kg * np.asarray(radius_m, dtype=np.float64) ** 2
+
+
 def ball_mass_inertia(radius_m, density_kg_m3):
-    """Mass (kg) and moment of inertia (kg m^2, solid sphere 2/5 m r^2) of a ball."""
+    """Mass (kg) and moment of inertia (kg m^2) of a solid ball."""
     mass = density_kg_m3 * 4.0 / 3.0 * math.pi * np.asarray(radius_m, dtype=np.float64) ** 3
-    return mass, 0.4 * mass * np.asarray(radius_m, dtype=np.float64) ** 2
+    return mass, sphere_inertia(mass, radius_m)
 
 
 def shot_arrays(scene: Scene) -> dict:

@@ -8,6 +8,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from sim.build.model import sphere_inertia
+
 
 def quat_rotate_np(q, v):
     """Rotate vectors v (..., 3) by unit quaternions q (..., 4), (w, x, y, z)."""
@@ -61,7 +63,7 @@ def energies(model, snap: dict) -> dict:
     if active.any():
         bm = snap["ball_mass"][active]
         bv, bw = snap["ball_vel"][active], snap["ball_omega"][active]
-        kinetic += 0.5 * np.sum(bm * np.sum(bv ** 2, 1)) + 0.5 * np.sum(0.4 * bm * brad ** 2 * np.sum(bw ** 2, 1))
+        kinetic += 0.5 * np.sum(bm * np.sum(bv ** 2, 1)) + 0.5 * np.sum(sphere_inertia(bm, brad) * np.sum(bw ** 2, 1))
         gravity += -np.sum(bm * (bpos @ g))
     bond = 0.0
     intact = snap["bond_intact"]
