@@ -95,6 +95,7 @@ class Simulation:
         structure (done anyway when this object is collected); this object is unusable after."""
         self._release()
         self.state = self.control = self.solver = self.model_fields = self._workspace = None
+        self._debris, self.debris_enabled = None, False  # the pooled Debris is the next owner's
 
     def __enter__(self):
         return self
@@ -209,6 +210,7 @@ class Simulation:
         from sim.step.settle import start_at_rest
         self.state.reset(self.model, self.model.n_bonds)
         self.control.reset(self.scene)
+        self.control.debris_feed_on = self.debris_enabled
         self.solver.start()
         if self._settled_pose is not None:
             self.state.load_pose(self._settled_pose)
@@ -250,16 +252,18 @@ class Simulation:
                 return -1
             slot = slot % self.state.n_balls
         mass, inertia = ball_mass_inertia(radius_m, density_kg_m3)
-        self._place_ball(slot, position, velocity, radius_m, mass, inertia, self.time_s)
+        self._place_ball(slot, position, velocity, radius_m, mass, inertia, self.time_s, notify=False)
         self.fastest_launch_m_s = max(self.fastest_launch_m_s, float(np.linalg.norm(velocity)))
         self.control.shots_used += 1
         return slot
 
-    def _place_ball(self, slot, position, velocity, radius_m, mass_kg, inertia_kg_m2, launch_time_s):
-        """The one place a ball slot is set up: the step launches it at its time."""
+    def _place_ball(self, slot, position, velocity, radius_m, mass_kg, inertia_kg_m2, launch_time_s, notify=True):
+        """The one place a ball slot is set up: the step launches it at its time. A ball fired into a
+        free slot needs nothing recomputed (notify=False); a replaced one does."""
         self.state.place_ball(slot, position, velocity, radius_m, mass_kg, inertia_kg_m2)
         self.control.ball_launch_time[slot] = launch_time_s
-        self.solver.notify_changed("balls")
+        if notify:
+            self.solver.notify_changed("balls")
 
     def clear_balls(self):
         """Remove every ball, flying or due (the scripted shots too, until `play_shots` or `reset`)."""
@@ -274,7 +278,8 @@ class Simulation:
         shots, now = shot_arrays(self.scene), self.time_s
         for slot in range(len(self.scene.shots)):
             self._place_ball(slot, shots["pos"][slot], shots["vel"][slot], shots["radius"][slot], shots["mass"][slot],
-                             shots["inertia"][slot], now + float(shots["launch_time"][slot]))
+                             shots["inertia"][slot], now + float(shots["launch_time"][slot]), notify=False)
+        self.solver.notify_changed("balls")
         self.control.shots_used = max(self.control.shots_used, len(self.scene.shots))
 
     @property

@@ -77,6 +77,33 @@ def test_saved_state_replays_bit_for_bit(arch):
 
 
 @cpu_only
+def test_a_reset_run_repeats_the_first_run_bit_for_bit(arch):
+    """reset() goes back to exactly the state a new simulation starts from (settled wall, asleep,
+    fresh neighbour lists), so the shots break the wall the same way, to the last bit; and a second
+    simulation of the scene on the first one's workspace (with debris on before) does too."""
+    scene = load_scene(SCENES / "tiny_wall.toml")
+    def run(sim):
+        for _ in range(12):
+            sim.step_frame()
+        return sim.state.to_numpy(), sim.summary()["neighbour_list_builds"]
+    sim = Simulation.from_scene(scene, arch=arch)
+    sim.enable_debris(True)
+    first, builds = run(sim)
+    sim.reset()
+    again, builds_again = run(sim)
+    sim_state = sim.state
+    sim.close()
+    second = Simulation.from_scene(load_scene(SCENES / "tiny_wall.toml"), arch=arch)
+    assert second.state is sim_state  # the same workspace, and nothing of the first run's debris in it
+    assert not second.control.debris_feed_on and second.state.elem_contact_peak.to_numpy().max() == 0.0
+    fresh, _ = run(second)
+    assert (~first["bond_intact"]).sum() > 0 and builds_again == builds  # the shot broke bonds
+    for other in (again, fresh):
+        for key in ("elem_pos", "elem_vel", "bond_intact", "ball_pos"):
+            np.testing.assert_array_equal(other[key], first[key], err_msg=key)
+
+
+@cpu_only
 def test_regroup_and_debris_leave_the_scene_alone(arch):
     scene = load_scene(SCENES / "tiny_wall.toml")
     sim = Simulation.from_scene(scene, arch=arch)

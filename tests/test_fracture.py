@@ -22,7 +22,7 @@ def test_map_scene_groups_hard_bonds_at_level_zero(sim):
     assert g.strategy == "hierarchical"
     assert g.hard_bonds.any() and (~g.hard_bonds).any()
     assert np.all(g.levels[g.hard_bonds] == 0) and np.all(g.levels[~g.hard_bonds] >= 1)
-    f = sim.scene.fracture
+    f = sim.fracture_settings
     np.testing.assert_allclose(g.strength, strength_from_levels(g.levels, f.p0, f.pH, f.n))
     fields = sim.arrays()
     np.testing.assert_array_equal(fields["bond_level"], g.levels)
@@ -64,7 +64,7 @@ def test_shape_grouping_in_a_simulation_and_anchors_that_follow_the_map(sim):
     from sim.fracture.grouping import shape_levels
     md = sim.model
     g = sim.regroup(load_map(ROOT / "maps" / "silhouette.png"), grouping="shape", n=30.0)
-    f = sim.scene.fracture
+    f = sim.fracture_settings
     hard = g.hard_elements
     np.testing.assert_array_equal(g.levels, shape_levels(md.bond_pairs, md.bond_rest_length, md.n_elements, hard,
                                                          f.piece_level, f.ring_level))

@@ -32,6 +32,7 @@ class Control:
         g = [float(x) for x in scene.sim.gravity_m_s2]
         self._reset(*g, shot_arrays(scene)["launch_time"].astype(np_float()))
         self.shots_used = len(scene.shots)
+        self.debris_feed_on = False  # the simulation turns it on with its debris (never while settling)
 
     @ti.kernel
     def _reset(self, gx: float, gy: float, gz: float, launch_time: ti.types.ndarray()):

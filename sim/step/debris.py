@@ -86,10 +86,13 @@ class DebrisParams:
 
     def __init__(self, spec):
         import dataclasses
-        self.names = [f.name for f in dataclasses.fields(spec) if isinstance(getattr(spec, f.name), (int, float))
-                      and not isinstance(getattr(spec, f.name), bool) and f.name != "max_pieces"]
-        for name in self.names:
-            setattr(self, name, ti.field(ti.i32 if isinstance(getattr(spec, name), int) else float, ()))
+        # each field's type from the spec's declared default, not from this run's value (a 1 given
+        # for a float would otherwise make an integer field for every later simulation)
+        numbers = [f for f in dataclasses.fields(spec) if isinstance(f.default, (int, float))
+                   and not isinstance(f.default, bool) and f.name != "max_pieces"]
+        self.names = [f.name for f in numbers]
+        for f in numbers:
+            setattr(self, f.name, ti.field(ti.i32 if isinstance(f.default, int) else float, ()))
         for name in ("diameter", "floor_y", "retire_y"):
             setattr(self, name, ti.field(float, ()))
         self.seed = ti.field(ti.u32, ())

@@ -4,7 +4,8 @@ Per element: inverse mass and inertia, its bonds (adjacency) and its anchor poin
 two ends, the body-frame attachment vectors and the rest length; the breaking reference (the
 settled wall's strains and directions, `sim.step.settle`); and every physical constant of the
 scene as a run-time value (`Params`), so a second simulation with another material, floor, time
-step or element size reuses the compiled kernels.
+step or element size reuses the compiled kernels. The breaking reference is written once, by
+settling (`Solver.capture_reference`); a reset keeps it.
 """
 import numpy as np
 import taichi as ti

@@ -44,7 +44,7 @@ def settle(model: Model, state: State, control: Control, solver: Solver) -> dict
 def start_at_rest(scene, state: State, solver: Solver):
     """The settled wall is at rest (at equilibrium, velocities zeroed): with sleeping on it starts
     asleep and wakes where it is disturbed."""
-    solver.notify_changed("velocities")
+    solver.notify_changed("positions")  # the settled (or reloaded) pose: fresh neighbour lists
     if scene.sim.sleep:
         state.elem_awake.fill(0)
         state.elem_force.fill(0.0)

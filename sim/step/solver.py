@@ -110,9 +110,6 @@ class Scratch:
 
 @ti.data_oriented
 class Solver:
-    # what `notify_changed` accepts: what was written from outside the kernels
-    CHANGES = ("positions", "velocities", "bonds", "balls", "gravity", "strengths", "all")
-
     def __init__(self, structure: Structure, model: ModelFields, state: State, control: Control):
         self.structure = structure
         self.model, self.state, self.control = model, state, control
@@ -139,17 +136,29 @@ class Solver:
         sc.nbr_overflow[None] = 0
         sc.grid_stale[None] = 1
 
+    # what each change makes stale: (forces, neighbour lists, bond loop list, sleepers)
+    _STALE = {
+        "positions": (True, True, False, True),    # or orientations
+        "velocities": (True, False, False, True),  # the dashpots
+        "bonds": (True, False, True, True),        # intactness written
+        "balls": (True, True, False, True),        # balls removed or replaced (a fired ball needs nothing)
+        "gravity": (False, False, False, True),    # sleepers rest under the old gravity
+        "strengths": (False, False, False, False),  # forces do not depend on p; breaking reads it each step
+        "all": (True, True, True, True),
+    }
+    CHANGES = tuple(_STALE)
+
     def notify_changed(self, what: str):
         """Tell the solver what was written from outside its kernels, so it recomputes what depends
-        on it: "positions" (or orientations: the neighbour lists and forces), "velocities"
-        (forces: the dashpots), "bonds" (intactness: the bond loop list), "balls", "gravity",
-        "strengths" (sleepers wake: a weakened bond may now break), or "all"."""
-        if what not in self.CHANGES:
+        on it (see _STALE): "positions", "velocities", "bonds", "balls", "gravity", "strengths" or
+        "all"."""
+        if what not in self._STALE:
             raise ValueError(f"notify_changed({what!r}): not one of {', '.join(self.CHANGES)}")
-        self.forces_valid = False  # every change reaches the forces Verlet's first half kick uses
-        # one launch: the neighbour lists (positions), the bond loop (bonds), the sleepers (all
-        # but balls, which wake what they come near: sleepers rest under the old forces)
-        self._changed(int(what in ("positions", "all")), int(what in ("bonds", "all")), int(what != "balls"))
+        forces, lists, bond_list, wake = self._STALE[what]
+        if forces:
+            self.forces_valid = False  # Verlet's first half kick would use them
+        if lists or bond_list or wake:  # one launch for the rest
+            self._changed(int(lists), int(bond_list), int(wake))
 
     @ti.kernel
     def _changed(self, positions: ti.i32, bonds: ti.i32, wake: ti.i32):

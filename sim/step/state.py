@@ -142,7 +142,7 @@ class State:
         return out
 
     def load(self, saved: dict):
-        """Restore what `save` returned (from this State or another of the same sizes)."""
+        """Restore what `save` returned, from this State or another one of the same model."""
         for name in self.FIELDS:
             field, value = getattr(self, name), saved[name]
             if field.shape == ():
