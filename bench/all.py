@@ -17,8 +17,9 @@ little.
 and report.py then renders TMP's JSON into a copy, TMP/BENCHMARKS.md, to show what the blocks
 would look like. TMP is a new temporary folder, printed at the end.
 
-Scripts run in this order: stability, throughput, skipping, work_precision (regroup.py and
-reproduce.py are not part of it; run them by hand). A script that fails does not stop the others;
+Scripts run in this order: stability, throughput, skipping, work_precision (regroup.py,
+reproduce.py and compile_once.py, which compares against an older checkout, are not part of it;
+run them by hand). A script that fails does not stop the others;
 the exit status is 1 if any failed (or report.py did), 0 otherwise.
 """
 from __future__ import annotations
