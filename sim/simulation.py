@@ -306,7 +306,7 @@ class Simulation:
         and summaries read (`snapshot` adds the fragments)."""
         m = self.model.n_bonds
         out = self.state.to_numpy()
-        strength, level, _anchor = self.control.strengths(m)
+        strength, level = self.control.strengths(m)
         out.update(bond_pairs=self.model.bond_pairs.astype(np.int32), bond_strength=strength, bond_level=level)
         return out
 

@@ -9,7 +9,7 @@ import numpy as np
 import taichi as ti
 
 from sim.build.model import shot_arrays
-from sim.step.state import np_float
+from sim.step.state import np_float, padded
 
 
 @ti.data_oriented
@@ -49,8 +49,8 @@ class Control:
         What is None is kept."""
         f = np_float()
         keep = np.zeros(0, np.int32)
-        self._set(_padded(strength, self.bond_capacity, 1.0, f),
-                  keep if level is None else _padded(level, self.bond_capacity, 0, np.int32),
+        self._set(padded(strength, self.bond_capacity, f, fill=1.0),
+                  keep if level is None else padded(level, self.bond_capacity, np.int32),
                   np.zeros(0, f) if anchor_strength is None else np.asarray(anchor_strength, dtype=f))
 
     @ti.kernel
@@ -63,13 +63,5 @@ class Control:
             self.elem_anchor_strength[i] = anchor[i]
 
     def strengths(self, n_bonds: int):
-        """(p_i, h_i, anchor p) as numpy arrays, without the padding slots."""
-        return (self.bond_strength.to_numpy()[:n_bonds], self.bond_level.to_numpy()[:n_bonds],
-                self.elem_anchor_strength.to_numpy())
-
-
-def _padded(values, length: int, fill, dtype) -> np.ndarray:
-    out = np.full(length, fill, dtype=dtype)
-    values = np.asarray(values, dtype=dtype)
-    out[: len(values)] = values
-    return out
+        """(p_i, h_i) as numpy arrays, without the padding slots."""
+        return self.bond_strength.to_numpy()[:n_bonds], self.bond_level.to_numpy()[:n_bonds]

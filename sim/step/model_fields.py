@@ -11,7 +11,7 @@ import numpy as np
 import taichi as ti
 
 from sim.build.model import Model
-from sim.step.state import np_float
+from sim.step.state import np_float, padded
 
 # name: (dtype, unit and meaning); filled from the scene by `Params.from_scene`
 PARAMS = {
@@ -93,9 +93,6 @@ class Params:
         for k in ti.static(range(len(INT_PARAMS))):
             self._int_fields[k][None] = ints[k]
 
-    def to_dict(self) -> dict:
-        return {name: getattr(self, name)[None] for name in PARAMS}
-
 
 @ti.data_oriented
 class ModelFields:
@@ -131,9 +128,9 @@ class ModelFields:
         offset, bond, side = model.adjacency
         # one kernel for every field (per-field from_numpy would compile one kernel each)
         self._upload((1.0 / model.elem_mass).astype(f), (1.0 / model.elem_inertia).astype(f),
-                     model.elem_pos0.astype(f), _pad(model.bond_pairs.reshape(-1, 2), mb, np.int32),
-                     _pad(attach[:, 0], mb, f), _pad(attach[:, 1], mb, f), _pad(model.bond_rest_length, mb, f),
-                     offset.astype(np.int32), _pad(bond, 2 * mb, np.int32), _pad(side, 2 * mb, np.int32))
+                     model.elem_pos0.astype(f), padded(model.bond_pairs.reshape(-1, 2), mb, np.int32),
+                     padded(attach[:, 0], mb, f), padded(attach[:, 1], mb, f), padded(model.bond_rest_length, mb, f),
+                     offset.astype(np.int32), padded(bond, 2 * mb, np.int32), padded(side, 2 * mb, np.int32))
 
     @ti.kernel
     def _upload(self, inv_mass: ti.types.ndarray(), inv_inertia: ti.types.ndarray(), pos0: ti.types.ndarray(),
@@ -159,20 +156,3 @@ class ModelFields:
         for e in range(2 * self.bond_capacity):
             self.adj_bond[e] = adj_bond[e]
             self.adj_side[e] = adj_side[e]
-
-    REFERENCE = ("bond_ref_strain", "bond_ref_dir_a", "bond_ref_dir_b", "bond_ref_twist", "elem_anchor_ref")
-
-    def save_reference(self) -> dict:
-        return {name: getattr(self, name).to_numpy() for name in self.REFERENCE}
-
-    def load_reference(self, saved: dict):
-        for name in self.REFERENCE:
-            getattr(self, name).from_numpy(saved[name])
-
-
-def _pad(values, length: int, dtype) -> np.ndarray:
-    """values along axis 0, zero-padded to length (the padding slots of a bond capacity)."""
-    values = np.asarray(values, dtype)
-    out = np.zeros((length,) + values.shape[1:], dtype)
-    out[: len(values)] = values
-    return out

@@ -22,6 +22,14 @@ def np_float():
     return np.float64 if ti.lang.impl.get_runtime().default_fp == ti.f64 else np.float32
 
 
+def padded(values, length: int, dtype, fill=0) -> np.ndarray:
+    """values along axis 0, padded with `fill` to `length` (the padding slots of a bond capacity)."""
+    values = np.asarray(values, dtype)
+    out = np.full((length,) + values.shape[1:], fill, dtype)
+    out[: len(values)] = values
+    return out
+
+
 @ti.data_oriented
 class State:
     # everything here is saved by `save` (the 0-D fields as scalars)
