@@ -63,9 +63,8 @@ class Simulation:
         ws = self._workspace
         self.model_fields, self.state, self.control, self.solver = ws.model, ws.state, ws.control, ws.solver
         self.model_fields.upload(model)
-        self.state.reset(model, model.n_bonds)
-        self.control.reset(scene)
-        self.solver.start()
+        self.debris_enabled = False
+        self._rewind()
         self.wall_time_s = 0.0
         self.frames_done = 0
         self.fracture = FractureControl(model)
@@ -80,7 +79,6 @@ class Simulation:
         self._sync()
         self.settle_time_s = time.perf_counter() - t0 if self._settled_pose is not None else 0.0
         self._debris = None
-        self.debris_enabled = False
         self.enable_debris(scene.debris.enabled)
         self.fastest_launch_m_s = max([float(np.linalg.norm(shot.velocity_m_s)) for shot in scene.shots] + [0.0])
         # what the start itself can give an element: its initial speed, or all the elastic energy
@@ -208,16 +206,20 @@ class Simulation:
         """Back to the initial (settled) wall, no re-packing; the current bond strengths and levels
         are kept (they are the Control's, which a reset leaves alone but for gravity and shots)."""
         from sim.step.settle import start_at_rest
-        self.state.reset(self.model, self.model.n_bonds)
-        self.control.reset(self.scene)
-        self.control.debris_feed_on = self.debris_enabled
-        self.solver.start()
+        self._rewind()
         if self._settled_pose is not None:
             self.state.load_pose(self._settled_pose)
             start_at_rest(self.scene, self.state, self.solver)
         self.frames_done = 0
         if self._debris is not None:
             self._debris.reset()
+
+    def _rewind(self):
+        """State at the packing, Control at the scene's (strengths kept), the solver starting over."""
+        self.state.reset(self.model, self.model.n_bonds)
+        self.control.reset(self.scene)
+        self.control.debris_feed_on = self.debris_enabled
+        self.solver.start()
 
     def regroup(self, bmap=KEEP, **changes) -> Grouping:
         """Regroup the bonds in place: new map (a BrittlenessMap, or None for no map) and/or new
