@@ -13,6 +13,11 @@ from pathlib import Path
 
 import pytest
 
+# software Vulkan (lavapipe) on one thread per test process: the suite already runs a process per
+# core, and the physics tests' small scenes step twice as fast without lavapipe's thread handoffs
+# (two elements: 3.0 against 6.0 ms per 10-step frame)
+os.environ.setdefault("LP_NUM_THREADS", "1")
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 SCENES = Path(__file__).resolve().parent / "scenes"
