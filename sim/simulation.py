@@ -44,7 +44,7 @@ class SimulationDiverged(RuntimeError):
 class Simulation:
     def __init__(self, model: Model, arch: str | None = None, precision: str | None = None):
         from sim.step.runtime import init_taichi
-        from sim.step.settle import settle, start_at_rest
+        from sim.step.settle import settle
         from sim.step.solver import Structure
         from sim.step.workspace import acquire, bond_capacity
         scene = model.scene
@@ -74,8 +74,6 @@ class Simulation:
         self.regroup()
         t0 = time.perf_counter()
         self._settled_pose = settle(model, self.state, self.control, self.solver)
-        if self._settled_pose is not None:
-            start_at_rest(scene, self.state, self.solver)
         self._sync()
         self.settle_time_s = time.perf_counter() - t0 if self._settled_pose is not None else 0.0
         self._debris = None
@@ -240,7 +238,7 @@ class Simulation:
         anchors = self.grouping.anchor_strength
         self.control.set_strengths(self.grouping.strength, self.grouping.levels,
                                    np.ones(self.model.n_elements) if anchors is None else anchors)
-        self.solver.notify_changed("strengths")
+        # nothing for the solver to redo: forces do not depend on p, breaking reads it every step
         self.last_regroup_s = time.perf_counter() - t0
         return self.grouping
 

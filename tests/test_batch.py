@@ -194,21 +194,14 @@ def test_bad_batch_file_exits_2(folder, text, key):
 KEY_CLASSES = (BatchSection, RecordSettings, RunSection)
 
 
-@pytest.mark.parametrize("text, key, allowed", [
+@pytest.mark.parametrize("text, key, message", [
+    # out of range: names the range
     ('[batch]\nfps = -1\n' + RUN, "batch.fps", "-1.0 is out of range: must be > 0.0 Hz"),
     ('[batch]\ncolumns = 0\n' + RUN, "batch.columns", "0 is out of range: must be >= 1"),
     (RUN + 'seconds = 0\n', "runs[0].seconds", "0.0 is out of range: must be > 0.0 s"),
     (RUN + 'sweep = {frames = [3, -1]}\n', "runs[0].sweep.frames[1]", "-1 is out of range: must be >= 0"),
     ('[batch]\nprecision = "f16"\n' + RUN, "batch.precision", "'f16' is not one of 'f32', 'f64'"),
-])
-def test_out_of_range_value_names_the_file_the_key_and_the_range(folder, text, key, allowed):
-    path = write_batch(folder, text)
-    with pytest.raises(SceneError) as info:
-        load_batch(path)
-    assert str(info.value) == f"{path}: {key}: {allowed}" and info.value.key == key
-
-
-@pytest.mark.parametrize("text, key, expected", [
+    # of the wrong type: names the type
     ('[batch]\nframes = "ten"\n' + RUN, "batch.frames", "expected a whole number, got 'ten'"),
     ('[batch]\nframes = 2.5\n' + RUN, "batch.frames", "expected a whole number, got 2.5"),
     ('[batch]\nfps = true\n' + RUN, "batch.fps", "expected a number, got True"),
@@ -216,11 +209,11 @@ def test_out_of_range_value_names_the_file_the_key_and_the_range(folder, text, k
     (RUN + 'name = ""\n', "runs[0].name", "expected a non-empty string"),
     ('[batch]\nsize = 320\n' + RUN, "batch.size", 'expected "WIDTHxHEIGHT" or [width, height], got 320'),
 ])
-def test_wrong_type_names_the_file_and_the_key(folder, text, key, expected):
+def test_bad_value_names_the_file_the_key_and_what_is_allowed(folder, text, key, message):
     path = write_batch(folder, text)
     with pytest.raises(SceneError) as info:
         load_batch(path)
-    assert str(info.value) == f"{path}: {key}: {expected}"
+    assert str(info.value) == f"{path}: {key}: {message}" and info.value.key == key
 
 
 @pytest.mark.parametrize("cls", KEY_CLASSES)

@@ -17,8 +17,8 @@ from sim.step.state import State, np_float
 
 
 def settle(model: Model, state: State, control: Control, solver: Solver) -> dict | None:
-    """Settle the wall in place; returns `state.save_pose()` of the settled wall, or None when the
-    scene has no wall or no settling (then the packing is the reference)."""
+    """Settle the wall in place and start it at rest; returns `state.save_pose()` of the settled
+    wall, or None when the scene has no wall or no settling (then the packing is the reference)."""
     wall, scene = model.scene.wall, model.scene
     if wall is None or wall.settle_s <= 0:
         return None
@@ -38,6 +38,7 @@ def settle(model: Model, state: State, control: Control, solver: Solver) -> dict
     control.breaking_enabled[None], control.drag_per_s[None], control.sleep_enabled[None] = 1, 0.0, 1
     control.ball_launch_time.from_numpy(launch)
     state.time[None], state.step_index[None], state.steps = 0.0, 0, 0
+    start_at_rest(scene, state, solver)
     return state.save_pose()
 
 

@@ -143,14 +143,13 @@ class Solver:
         "bonds": (True, False, True, True),        # intactness written
         "balls": (True, True, False, True),        # balls removed or replaced (a fired ball needs nothing)
         "gravity": (False, False, False, True),    # sleepers rest under the old gravity
-        "strengths": (False, False, False, False),  # forces do not depend on p; breaking reads it each step
         "all": (True, True, True, True),
     }
     CHANGES = tuple(_STALE)
 
     def notify_changed(self, what: str):
         """Tell the solver what was written from outside its kernels, so it recomputes what depends
-        on it (see _STALE): "positions", "velocities", "bonds", "balls", "gravity", "strengths" or
+        on it (see _STALE): "positions", "velocities", "bonds", "balls", "gravity" or
         "all"."""
         if what not in self._STALE:
             raise ValueError(f"notify_changed({what!r}): not one of {', '.join(self.CHANGES)}")
