@@ -65,7 +65,7 @@ def run_variant(model, name, steps_total, chunk):
         model.scene.sim = base_sim
     sim.step(1)  # compile
     sim.wall_time_s = 0.0
-    awake, builds0 = [], int(sim.solver.scratch.grid_builds[None])
+    awake, builds0 = [], int(sim.solver.grid.builds[None])
     done = 0
     while done < steps_total:
         n = min(chunk, steps_total - done)
@@ -74,7 +74,7 @@ def run_variant(model, name, steps_total, chunk):
         awake.append(float(sim.state.elem_awake.to_numpy().mean()) if sim.scene.sim.sleep else 1.0)
     row = {"variant": name, "overrides": VARIANTS[name], "steps": steps_total,
            "step_s": sim.wall_time_s / steps_total, "serial_loop": sim.solver.serial,
-           "grid_builds": int(sim.solver.scratch.grid_builds[None]) - builds0, "mean_awake_fraction": float(np.mean(awake)),
+           "grid_builds": int(sim.solver.grid.builds[None]) - builds0, "mean_awake_fraction": float(np.mean(awake)),
            **outcome(sim)}
     print(f"  {name:20s} {1e3 * row['step_s']:8.3f} ms/step  builds {row['grid_builds']:5d}  "
           f"awake {row['mean_awake_fraction']:.2f}  broken {row['bonds_broken_fraction']:.4f}  "

@@ -164,11 +164,11 @@ class Simulation:
             rows = np.flatnonzero(~np.isfinite(values).all(axis=1))
             if len(rows):
                 bad[name] = rows
-        overflow = int(self.solver.scratch.nbr_overflow[None])
+        overflow = int(self.solver.grid.overflow[None])
         if overflow:
             raise SimulationDiverged(
                 f"by step {st.steps} (t = {self.time_s:.6g} s) an element had {overflow} more neighbours within "
-                f"2 r + skin than its list holds ({self.solver.scratch.nbr_capacity}): elements overlap deeply, so contacts were "
+                f"2 r + skin than its list holds ({self.solver.grid.list_capacity}): elements overlap deeply, so contacts were "
                 f"missed; reduce sim.neighbour_skin_radii or the initial overlaps", st.steps, {"neighbour overflow": overflow})
         speed = np.linalg.norm(vel, axis=1)
         limit = self.speed_limit_m_s()
@@ -252,14 +252,14 @@ class Simulation:
                 return -1
             slot = slot % self.state.n_balls
         mass, inertia = ball_mass_inertia(radius_m, density_kg_m3)
-        self._place_ball(slot, position, velocity, radius_m, mass, inertia, self.time_s, notify=False)
+        self._place_ball(slot, position, velocity, radius_m, mass, inertia, self.time_s)
         self.fastest_launch_m_s = max(self.fastest_launch_m_s, float(np.linalg.norm(velocity)))
         self.control.shots_used += 1
         return slot
 
     def _place_ball(self, slot, position, velocity, radius_m, mass_kg, inertia_kg_m2, launch_time_s, notify=True):
-        """The one place a ball slot is set up: the step launches it at its time. A ball fired into a
-        free slot needs nothing recomputed (notify=False); a replaced one does."""
+        """The one place a ball slot is set up: the step launches it at its time. The solver is told
+        (its neighbour list is made at the next step) unless the caller tells it once for several."""
         self.state.place_ball(slot, position, velocity, radius_m, mass_kg, inertia_kg_m2)
         self.control.ball_launch_time[slot] = launch_time_s
         if notify:
@@ -391,7 +391,7 @@ class Simulation:
             "precision": self.precision,
             "integrator": self.scene.sim.integrator,
             "step_loop": "serial" if self.solver.serial else "parallel",
-            "neighbour_list_builds": int(self.solver.scratch.grid_builds[None]),
+            "neighbour_list_builds": int(self.solver.grid.builds[None]),
             "elements_asleep": int(md.n_elements - self.state.elem_awake.to_numpy().sum()),
             "bond_compactions": int(self.solver.scratch.bond_compactions[None]),
             "bonds_in_loop": int(self.solver.scratch.n_active_bonds[None]),

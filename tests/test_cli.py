@@ -35,7 +35,7 @@ velocity_m_s = [0.0, 0.0, -15.0]
 radius_m = 0.08
 """
 FRAMES = 2
-STEPS_PER_FRAME = math.ceil((1 / 60) / 2.5e-5)  # the default dt_s, rounded so a frame is whole steps
+# the default time step is automatic: the wall's stability bound, rounded down to whole steps per frame
 N_BALL_SLOTS = 16  # sim.max_balls default
 
 
@@ -208,11 +208,12 @@ def test_summary_fragments(summary):
 
 
 def test_summary_timing(summary):
+    steps_per_frame = math.ceil((1 / 60) / summary["stable_dt_estimate_s"])
     assert summary["frames"] == FRAMES
-    assert summary["steps_per_frame"] == STEPS_PER_FRAME
-    assert summary["steps"] == FRAMES * STEPS_PER_FRAME
-    assert summary["dt"] == pytest.approx(1 / (60 * STEPS_PER_FRAME), rel=1e-12)
-    assert summary["dt"] <= 2.5e-5
+    assert summary["steps_per_frame"] == steps_per_frame
+    assert summary["steps"] == FRAMES * steps_per_frame
+    assert summary["dt"] == pytest.approx(1 / (60 * steps_per_frame), rel=1e-12)
+    assert summary["stable_dt_estimate_s"] * 0.99 < summary["dt"] <= summary["stable_dt_estimate_s"]
     assert summary["sim_time_s"] == pytest.approx(summary["steps"] * summary["dt"], rel=1e-5)
     assert summary["sim_time_s"] == pytest.approx(FRAMES / 60, rel=1e-5)
     assert summary["wall_time_s"] > 0
@@ -310,7 +311,7 @@ def test_summary_printed_on_stdout(stdout_run):
     proc, scene = stdout_run
     summary = json.loads(_json_part(proc.stdout))
     assert summary["frames"] == 1  # --frames overrides sim.frames
-    assert summary["steps"] == STEPS_PER_FRAME
+    assert summary["steps"] == summary["steps_per_frame"]
     assert summary["scene_file"] == str(scene)
     assert sum(summary["fragments"]) == summary["elements"]
 

@@ -102,7 +102,14 @@ def test_default_scene_has_the_papers_values():
     assert scene.sim.frames == 90
     assert scene.sim.frame_rate_hz == 60.0
     assert scene.sim.seed == 1
-    # derived: a frame is a whole number of steps, dt rounded down from the requested 2.5e-5 s
+    # the time step is automatic: resolved from the built wall's stability bound (tests/test_stability.py)
+    assert scene.sim.dt_s == 0.0 and scene.sim.dt_bound_fraction == 1.0
+    with pytest.raises(ValueError, match="automatic"):
+        scene.steps_per_frame
+
+
+def test_a_requested_dt_is_rounded_down_to_whole_steps_per_frame():
+    scene = load_scene(DEFAULT, ["sim.dt_s=2.5e-5"])
     assert scene.steps_per_frame == math.ceil((1 / 60) / 2.5e-5)
     assert scene.dt <= scene.sim.dt_s
     assert scene.dt * scene.steps_per_frame == pytest.approx(1 / 60, rel=1e-12)
@@ -166,7 +173,7 @@ def test_name_defaults_to_the_file_stem(tmp_path):
 def test_scene_from_dict_validates_like_a_file():
     scene = scene_from_dict({"elements": {"positions_m": [[0, 0, 0]]}})
     assert scene.elements.positions_m == ((0.0, 0.0, 0.0),)
-    with pytest.raises(SceneError, match=r"^mem\.toml: sim\.dt_s: .*must be > 0"):
+    with pytest.raises(SceneError, match=r"^mem\.toml: sim\.dt_s: .*must be >= 0"):
         scene_from_dict({"sim": {"dt_s": -1.0}}, "mem.toml")
 
 
@@ -239,9 +246,9 @@ def test_negative_explicit_element_radius(tmp_path):
     expect_error(path, "elements.radius_m", "out of range", "must be > 0.0 m")
 
 
-def test_zero_dt(tmp_path):
-    path = write(tmp_path, BASE.replace("frames = 2", "frames = 2\ndt_s = 0.0"))
-    expect_error(path, "sim.dt_s", "out of range", "must be > 0.0 s")
+def test_negative_dt(tmp_path):
+    path = write(tmp_path, BASE.replace("frames = 2", "frames = 2\ndt_s = -1e-5"))
+    expect_error(path, "sim.dt_s", "out of range", "must be >= 0.0 s")
 
 
 def test_zero_elements(tmp_path):
@@ -481,7 +488,7 @@ def test_override_of_an_unknown_shot_key_is_rejected():
 
 
 def test_override_gets_the_same_validation():
-    expect_error(DEFAULT, "sim.dt_s", "must be > 0.0 s", overrides=["sim.dt_s=0"])
+    expect_error(DEFAULT, "sim.dt_s", "must be >= 0.0 s", overrides=["sim.dt_s=-1"])
     expect_error(DEFAULT, "sim.arch", "'tpu'", overrides=["sim.arch=tpu"])
     expect_error(DEFAULT, "shots[0].velocity_m_s", "expected 3 numbers", overrides=["shots[0].velocity_m_s=[1,2]"])
     expect_error(DEFAULT, "elements", "either [wall] or [elements]", overrides=["elements.positions_m=[[0,0,0]]"])

@@ -40,8 +40,8 @@ def test_lazy_neighbour_lists_match_rebuilding_every_step():
     lazy = run(ELASTIC + ["sim.neighbour_skin_radii=0.5", "sim.precision=\"f64\""])
     every = run(ELASTIC + ["sim.neighbour_skin_radii=0.0", "sim.precision=\"f64\""])
     steps = lazy.state.steps
-    assert every.solver.scratch.grid_builds[None] >= steps  # every step (and the first force evaluation)
-    assert lazy.solver.scratch.grid_builds[None] < 0.2 * steps
+    assert every.solver.grid.builds[None] >= steps  # every step (and the first force evaluation)
+    assert lazy.solver.grid.builds[None] < 0.2 * steps
     r = lazy.model.elem_radius
     err = np.abs(lazy.state.elem_pos.to_numpy() - every.state.elem_pos.to_numpy()).max()
     assert err < 1e-6 * r  # f64: only the order of the force sums differs

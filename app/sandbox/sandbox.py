@@ -94,8 +94,8 @@ class Sandbox:
         from app.render.scene_draw import Camera
         from app.render.viewers import WindowViewer
 
-        self.scene = scene
         self.sim = Simulation.from_scene(scene, with_cells=True)
+        self.scene = self.sim.scene  # as built: an automatic time step is resolved
         md = self.sim.model
         if md.box_lo is None:
             raise SceneError("the app needs a wall scene ([wall]): explicit elements have no face to paint",

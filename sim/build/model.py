@@ -49,26 +49,12 @@ class Model:
         return len(self.bond_pairs)
 
     def stable_dt_estimate(self) -> float:
-        """2 / omega_max from the stiffest element's summed springs (translation and rotation).
-
-        A Gershgorin-style bound: an element's highest frequency is below sqrt(2 K / m) with K the
-        sum of the stiffnesses acting on it (both ends move, hence the 2). Contacts with up to 12
-        touching neighbours (fewer in tiny scenes), a ball and the floor are counted as if always
-        present.
-        """
-        mat = self.scene.material
-        per_elem = np.bincount(self.bond_pairs.reshape(-1), minlength=self.n_elements) if self.n_bonds else np.zeros(self.n_elements)
-        contacts = min(12, self.n_elements - 1) + (1 if self.scene.shots else 0)
-        anchored = np.zeros(self.n_elements)
-        anchored[self.anchor_elem] = 1.0  # the foundation's spring
-        k_trans = (per_elem + anchored) * mat.bond_stiffness_n_m + contacts * mat.contact_stiffness_n_m
-        if self.scene.floor.enabled:
-            k_trans = k_trans + self.scene.floor.stiffness_n_m
-        lever2 = (self.bond_rest_length.max() / 2.0) ** 2 if self.n_bonds else 0.0
-        k_rot = per_elem * (mat.bond_stiffness_n_m * lever2 + mat.bond_twist_stiffness_n_m_rad)
-        omega2 = np.maximum(2.0 * k_trans / self.elem_mass, 2.0 * k_rot / self.elem_inertia)
-        omega_max = math.sqrt(float(omega2.max())) if omega2.max() > 0 else 0.0
-        return 2.0 / omega_max if omega_max > 0 else math.inf
+        """The largest stable time step, s (`sim.build.stability`: the bonded network's highest
+        mode, contacts and damping); computed once per model."""
+        if "stable_dt_s" not in self.info:
+            from sim.build.stability import stable_dt
+            self.info["stable_dt_s"] = stable_dt(self)
+        return self.info["stable_dt_s"]
 
 
 def _wall_elements(scene: Scene):
@@ -132,13 +118,16 @@ def build_model(scene: Scene, with_cells: bool = True, progress=None) -> Model:
     info = {"min_centre_distance_m": min_centre_distance(pos), "elements_requested": packing.requested if packing else len(pos)}
     if packing:
         info.update(packing_iterations=packing.iterations, elements_removed=packing.removed)
-    return Model(
+    model = Model(
         scene=scene, elem_pos0=pos, elem_vel0=vel, elem_omega0=omega, elem_radius=r, elem_mass=mass,
         elem_inertia=sphere_inertia(mass, r), bond_pairs=pairs, bond_rest_length=rest_length, bond_attach=attach,
         bond_strength=np.asarray(scene.bonds.strength, dtype=np.float64) if scene.bonds.strength else np.ones(len(pairs)), bond_level=np.zeros(len(pairs), dtype=np.int32),
         adjacency=bond_adjacency(pairs, len(pos)), anchor_elem=anchors, box_lo=box_lo, box_hi=box_hi, cells=cells,
         packing=packing, info=info,
     )
+    if scene.sim.dt_s <= 0.0:  # automatic: a fraction of this wall's own bound
+        model.scene = scene.with_dt(scene.sim.dt_bound_fraction * model.stable_dt_estimate())
+    return model
 
 
 def sphere_inertia(mass_kg, radius_m):

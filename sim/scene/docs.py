@@ -68,12 +68,17 @@ written.
 
 ## Time step
 
-`sim.dt_s` is rounded down so that one frame (`1 / sim.frame_rate_hz`) is a whole number of steps;
-the summary reports the `dt` used and `stable_dt_estimate_s`, the engine's bound `2 / omega_max`
-from the stiffest element's summed springs. A dt above the bound is refused: making the
-`Simulation` raises a SceneError naming `sim.dt_s` and the bound (`shatterbox run` exits with code
-2), unless `sim.allow_unstable_dt = true`, which runs it anyway (for stability benchmarks; a run
-that blows up is then stopped by the per-frame health check).
+By default (`sim.dt_s = 0`) the time step is automatic: `sim.dt_bound_fraction` (1.0) of the
+stability bound of the wall as built, so a wall of smaller elements or stiffer mortar gets a
+smaller step without anyone asking. The bound (`sim/build/stability.py`) is `2 / omega_max` of the
+bonded network's highest mode (lever arms and twist included, by Lanczos iteration), plus every
+element pressed by 12 neighbours, a ball and the floor at once, lowered for the dashpots and the
+local damping; the summary reports it as `stable_dt_estimate_s`, next to the `dt` used.
+A given `sim.dt_s` is rounded down so that one frame (`1 / sim.frame_rate_hz`) is a whole number
+of steps. A dt above the bound is refused: making the `Simulation` raises a SceneError naming
+`sim.dt_s` and the bound (`shatterbox run` exits with code 2), unless `sim.allow_unstable_dt =
+true`, which runs it anyway (for stability benchmarks; a run that blows up is then stopped by the
+per-frame health check).
 
 ## Keys
 """

@@ -167,7 +167,8 @@ class CameraSpec:
 @dataclass
 class SimSpec:
     """Time stepping, backend and run length."""
-    dt_s: float = param(2.5e-5, "s", "requested time step; rounded down so a frame is a whole number of steps; a step above the stability bound is refused (see allow_unstable_dt)", lo=0.0, lo_open=True)
+    dt_s: float = param(0.0, "s", "requested time step; 0 (the default): automatic, dt_bound_fraction x the stability bound of the built wall (`stable_dt_estimate_s` in the summary); rounded down so a frame is a whole number of steps; a step above the stability bound is refused (see allow_unstable_dt)", lo=0.0)
+    dt_bound_fraction: float = param(1.0, "", "automatic time step (dt_s = 0): this fraction of the stability bound (the bound is 1.2-1.4x under the largest stable step measured; BENCHMARKS.md, Stability)", lo=0.0, hi=1.0, lo_open=True)
     frame_rate_hz: float = param(60.0, "Hz", "frames per simulated second (trajectory and video frames)", lo=0.0, lo_open=True)
     frames: int = param(90, "", "frames to simulate when the command line does not say", lo=0)
     gravity_m_s2: tuple = param((0.0, -9.81, 0.0), "m/s^2", "gravitational acceleration")
@@ -176,7 +177,7 @@ class SimSpec:
     precision: str = param("f32", "", "floating-point precision of the Taichi fields", choices=("f32", "f64"))
     max_balls: int = param(16, "", "ball slots allocated (at least the number of shots); interactive shots use the free ones", lo=1, hi=4096)
     seed: int = param(1, "", "seed of every random choice (packing)", lo=0)
-    neighbour_skin_radii: float = param(0.5, "element radii", "contact neighbour lists reach 2 r + skin; they and the grid are rebuilt only once some element has moved half the skin (0: every step)", lo=0.0, hi=1.0)
+    neighbour_skin_radii: float = param(1.0, "element radii", "contact neighbour lists reach 2 r + skin; they and the grid are rebuilt only once some element or ball has moved half the skin (0: every step); 1 r rebuilds half as often as 0.5 r and costs 2 % more per step with every element awake", lo=0.0, hi=1.0)
     step_loop: str = param("auto", "", "parallel: one kernel launch per step, each loop spread over the cores (GPUs, big walls); serial: a whole frame of steps in one launch on one core (no per-loop thread-pool cost, faster for small walls on a CPU); auto: serial on a CPU up to serial_max_elements; serial runs on CPU backends only", choices=("auto", "parallel", "serial"))
     serial_max_elements: int = param(4096, "", "auto step loop: largest element count stepped serially on a CPU", lo=0)
     bond_compaction: float = param(0.125, "", "broken bonds leave the bond loop: its list of bonds is compacted (in order, so results do not change) once this fraction of its entries are broken bonds (0: never, every bond stays in the loop behind its intact test)", lo=0.0, hi=1.0)
@@ -210,7 +211,14 @@ class Scene:
     # --- derived quantities (never stored, so they cannot go stale) ---
     @property
     def steps_per_frame(self) -> int:
+        if self.sim.dt_s <= 0.0:
+            raise ValueError("sim.dt_s = 0 (automatic) is resolved when the wall is built: use the built model's "
+                             "scene (build_model(scene).scene, Simulation.scene)")
         return max(1, math.ceil((1.0 / self.sim.frame_rate_hz) / self.sim.dt_s - 1e-9))
+
+    def with_dt(self, dt_s: float) -> "Scene":
+        """This scene with sim.dt_s set (how build_model resolves the automatic time step)."""
+        return dataclasses.replace(self, sim=dataclasses.replace(self.sim, dt_s=dt_s))
 
     @property
     def dt(self) -> float:

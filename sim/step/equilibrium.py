@@ -16,6 +16,8 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.linalg import LinearOperator, cg
 
+from sim.build.blas import one_blas_thread
+
 
 def _skew(a):
     """(M, 3, 3) cross-product matrices: skew(a) @ v = a x v."""
@@ -51,7 +53,8 @@ def static_equilibrium(model, gravity, rtol: float = 1e-10):
     diag = stiffness.diagonal()
     diag = np.where(diag > 0, diag, 1.0)
     precond = LinearOperator(stiffness.shape, matvec=lambda x: x / diag)
-    q, info = cg(stiffness, load.ravel(), rtol=rtol, atol=0.0, maxiter=20000, M=precond)
+    with one_blas_thread():
+        q, info = cg(stiffness, load.ravel(), rtol=rtol, atol=0.0, maxiter=20000, M=precond)
     if info != 0:
         raise RuntimeError(f"static equilibrium: conjugate gradients did not converge ({info})")
     q = q.reshape(n, 6)

@@ -98,7 +98,8 @@ def bond_state(xa, qa, va, wa, attach_a, xb, qb, vb, wb, attach_b, rest_length):
     measured in the elements' own frames (eq. 7), so the spring restores length and direction, and
     a rigid motion of the pair costs nothing. Returns: axial strain, the bond direction in a's and
     in b's body frame (a -> b and b -> a), signed twist angle about the rest axis of a, world lever
-    arms of both ends, the gap b - a between the attachment points and its rate.
+    arms of both ends, the gap b - a between the attachment points and its rate, and the unit
+    vector a -> b (the twist torque's axis).
     """
     ra = quat_rotate(qa, attach_a)
     rb = quat_rotate(qb, attach_b)
@@ -109,10 +110,12 @@ def bond_state(xa, qa, va, wa, attach_a, xb, qb, vb, wb, attach_b, rest_length):
     ra += 0.5 * gap
     rb -= 0.5 * gap
     d = xb - xa
-    strain = (d.norm() - rest_length) / rest_length
+    inv_rest = 1.0 / rest_length
+    dist = d.norm()
+    strain = (dist - rest_length) * inv_rest
     q_rel = quat_mul(quat_conj(qa), qb)  # b's orientation seen in a's body frame
-    twist = twist_angle(q_rel, attach_a.normalized())
-    return strain, quat_rotate_inv(qa, d), quat_rotate_inv(qb, -d), twist, ra, rb, gap, gap_vel
+    twist = twist_angle(q_rel, attach_a * (2.0 * inv_rest))  # |attach_a| is half the rest length
+    return strain, quat_rotate_inv(qa, d), quat_rotate_inv(qb, -d), twist, ra, rb, gap, gap_vel, d / dist
 
 
 @ti.func

@@ -1,4 +1,6 @@
 """Quaternion helpers for Taichi kernels, (w, x, y, z) order, unit quaternions for rotations."""
+import math
+
 import taichi as ti
 
 
@@ -47,6 +49,21 @@ def quat_from_rotvec(w):
 
 
 @ti.func
+def atan_f32(x):
+    """arctan to f32 rounding without a libm call (Cephes atanf: two range reductions and a
+    degree-9 odd polynomial): libm's atan2f was ~12 % of a fracture run's step time."""
+    t = ti.abs(x)
+    base = 0.0
+    if t > 2.414213562373095:  # tan(3 pi / 8)
+        base, t = 0.5 * math.pi, -1.0 / t
+    elif t > 0.4142135623730950:  # tan(pi / 8)
+        base, t = 0.25 * math.pi, (t - 1.0) / (t + 1.0)
+    z = t * t
+    y = base + (((8.05374449538e-2 * z - 1.38776856032e-1) * z + 1.99777106478e-1) * z - 3.33329491539e-1) * z * t + t
+    return ti.math.sign(x) * y
+
+
+@ti.func
 def twist_angle(q, axis):
     """Signed angle of the twist part of rotation q about the unit axis (swing-twist decomposition)."""
     v = ti.Vector([q[1], q[2], q[3]])
@@ -54,7 +71,14 @@ def twist_angle(q, axis):
     s = v.dot(axis)
     if w < 0.0:  # q and -q are the same rotation; pick the one with angle in [-pi, pi]
         w, s = -w, -s
-    return 2.0 * ti.atan2(s, w)
+    out = 0.0
+    if ti.static(ti.lang.impl.get_runtime().default_fp == ti.f64):
+        out = 2.0 * ti.atan2(s, w)  # f64 references keep libm's accuracy
+    elif w > 1e-30:  # w >= 0: the half angle is in [-pi/2, pi/2]
+        out = 2.0 * atan_f32(s / w)
+    else:
+        out = ti.math.sign(s) * math.pi
+    return out
 
 
 @ti.func

@@ -1,14 +1,21 @@
-"""The EDEM stepping kernels: one launch per time step (parallel loop) or per frame (serial loop).
+"""The EDEM stepping kernels: three parallel loops per time step, or a whole frame in one serial launch.
 
-Per step (velocity Verlet, kick-drift-kick; or symplectic Euler):
-  half kick with last step's forces -> drift positions and orientations -> launch due balls ->
-  rebuild the hashed grid -> bond forces and breaking -> gather forces on elements -> forces on
-  balls -> second half kick.
+A step (velocity Verlet, kick-drift-kick; or symplectic Euler) is three loops, each over every
+body at once, so a GPU runs it as three offloaded tasks and a CPU pays three thread-pool round
+trips (the neighbour grid, the bond loop's compaction and the clock need no loop of their own):
+
+  1. bodies: the previous step's closing half kick and the sleep test, this step's opening half
+     kick and drift, balls launched when due; the grid's buckets emptied (sim.step.neighbours);
+  2. bonds: gap-spring forces and breaking; on a rebuild step each element also goes into its
+     grid bucket;
+  3. gather: on a rebuild step each body first remakes its own neighbour list; then every element
+     sums its bond forces, anchor, contacts with elements, balls and the floor, every ball its
+     contacts.
+
+The last step of a call is closed by `_finish` (the closing half kick, the clock, the bond loop's
+compaction): a frame of steps needs one host synchronisation, when the caller reads the state.
 Every loop writes only its own element's / bond's / ball's outputs (forces are *gathered*, never
-scattered with atomics), which keeps results bit-for-bit deterministic on a given arch and makes
-the loops cheap; each top-level loop of the kernel runs in parallel, one after another.
-Broken bonds leave the bond loop: it runs over a list of bond indices that `_compact_bonds`
-compacts, in order, once sim.bond_compaction of it are broken.
+scattered with atomics), which keeps results bit-for-bit deterministic on a given arch.
 
 The kernels read the model (`ModelFields`, its constants in `params`), the `State` and the
 `Control`, and own their `Scratch`. Only the structure is compiled in: field sizes, the
@@ -23,15 +30,11 @@ from dataclasses import dataclass
 import taichi as ti
 
 from sim.step.control import Control
-from sim.step.forces import bend_exceeds, bond_state, contact_energy, floor_contact, hash_cell, same_cell, sphere_contact
+from sim.step.forces import bend_exceeds, bond_state, contact_energy, floor_contact, sphere_contact
 from sim.step.model_fields import ModelFields
+from sim.step.neighbours import NeighbourGrid
 from sim.step.quat import quat_from_rotvec, quat_mul
 from sim.step.state import State
-
-# Spheres of radius r whose centres lie within 2r + skin (skin <= r) of a centre: at most
-# 0.74 x ((3r + r) / r)^3 ~ 47 by packing density, ~28 for the default skin; 48 never overflows
-# without deep overlaps (an overflow is counted in nbr_overflow and reported by check_health)
-NEIGHBOUR_CAPACITY = 48
 
 
 def uses_serial_loop(scene, n_elements: int) -> bool:
@@ -69,17 +72,11 @@ class Structure:
                    scene.material.local_damping > 0.0, scene.sim.bond_compaction > 0.0)
 
 
-def _next_pow2(n: int) -> int:
-    return 1 << max(6, int(n - 1).bit_length())
-
-
 @ti.data_oriented
 class Scratch:
     """The solver's working memory: derived from the state, rebuilt when stale, never saved."""
 
-    def __init__(self, n: int, mb: int):
-        self.n_buckets = _next_pow2(2 * n)
-        nb = self.n_buckets
+    def __init__(self, n: int, mb: int, n_balls: int):
         # bond loop: bond_active[:n_active_bonds], the intact bonds in index order (plus those
         # broken since the last compaction, which sim.bond_compaction bounds)
         self.bond_active = ti.field(ti.i32, mb)
@@ -89,23 +86,7 @@ class Scratch:
         self.bond_force_a = ti.Vector.field(3, float, mb)  # force on the first end; the second gets minus it
         self.bond_torque_a = ti.Vector.field(3, float, mb)
         self.bond_torque_b = ti.Vector.field(3, float, mb)
-        # hashed uniform grid (counting sort by bucket)
-        self.elem_cell = ti.Vector.field(3, ti.i32, n)
-        self.elem_bucket = ti.field(ti.i32, n)
-        self.bucket_count = ti.field(ti.i32, nb)
-        self.bucket_start = ti.field(ti.i32, nb)
-        self.bucket_cursor = ti.field(ti.i32, nb)
-        self.sorted_elem = ti.field(ti.i32, n)
-        # Verlet neighbour lists: each element's neighbours within contact range + skin when the
-        # grid was last built; valid until some element has moved half the skin since
-        self.nbr_capacity = NEIGHBOUR_CAPACITY
-        self.nbr_count = ti.field(ti.i32, n)
-        self.nbr_list = ti.field(ti.i32, (n, NEIGHBOUR_CAPACITY))
-        self.pos_at_build = ti.Vector.field(3, float, n)
-        self.max_drift2 = ti.field(float, ())    # largest squared move since the build, m^2
-        self.grid_stale = ti.field(ti.i32, ())   # 1: rebuild grid and lists before the next forces
-        self.grid_builds = ti.field(ti.i32, ())  # rebuilds so far (benchmarks and tests)
-        self.nbr_overflow = ti.field(ti.i32, ())  # most neighbours an element had beyond capacity
+        self.grid = NeighbourGrid(n, n_balls)
 
 
 @ti.data_oriented
@@ -113,13 +94,16 @@ class Solver:
     def __init__(self, structure: Structure, model: ModelFields, state: State, control: Control):
         self.structure = structure
         self.model, self.state, self.control = model, state, control
-        self.scratch = Scratch(structure.n_elements, structure.bond_capacity)
+        self.scratch = Scratch(structure.n_elements, structure.bond_capacity, structure.n_balls)
+        self.grid = self.scratch.grid
         self.n, self.m, self.b = structure.n_elements, structure.bond_capacity, structure.n_balls
-        self.nb, self.cap = self.scratch.n_buckets, self.scratch.nbr_capacity
         self.verlet, self.serial = structure.verlet, structure.serial
         # compile-time switches that remove code (see the module docstring)
         self.sleep_on, self.floor_on = structure.sleep, structure.floor
         self.damping_on, self.compaction_on = structure.local_damping, structure.compaction
+        # loop lengths: every loop of a step covers all its kinds of work at once
+        self.n_bodies_loop = max(self.n + self.b, self.grid.n_buckets)
+        self.n_bonds_loop = max(self.n, self.m)
         self.forces_valid = False
 
     # ------------------------------------------------------------------ public
@@ -130,18 +114,15 @@ class Solver:
 
     @ti.kernel
     def _clear_counters(self):
-        sc = self.scratch
-        sc.grid_builds[None] = 0
-        sc.bond_compactions[None] = 0
-        sc.nbr_overflow[None] = 0
-        sc.grid_stale[None] = 1
+        self.grid.reset()
+        self.scratch.bond_compactions[None] = 0
 
     # what each change makes stale: (forces, neighbour lists, bond loop list, sleepers)
     _STALE = {
         "positions": (True, True, False, True),    # or orientations
         "velocities": (True, False, False, True),  # the dashpots
         "bonds": (True, False, True, True),        # intactness written
-        "balls": (True, True, False, True),        # balls removed or replaced (a fired ball needs nothing)
+        "balls": (True, True, False, True),        # balls placed, removed or replaced (a ball's list)
         "gravity": (False, False, False, True),    # sleepers rest under the old gravity
         "all": (True, True, True, True),
     }
@@ -155,14 +136,14 @@ class Solver:
             raise ValueError(f"notify_changed({what!r}): not one of {', '.join(self.CHANGES)}")
         forces, lists, bond_list, wake = self._STALE[what]
         if forces:
-            self.forces_valid = False  # Verlet's first half kick would use them
+            self.forces_valid = False  # the first kick would use them
         if lists or bond_list or wake:  # one launch for the rest
             self._changed(int(lists), int(bond_list), int(wake))
 
     @ti.kernel
     def _changed(self, positions: ti.i32, bonds: ti.i32, wake: ti.i32):
         if positions:
-            self.scratch.grid_stale[None] = 1
+            self.grid.request_rebuild()
         if bonds:
             self._list_intact_bonds()
         if wake:
@@ -170,16 +151,18 @@ class Solver:
                 self.state.elem_awake[i] = 1
 
     def step(self, count: int = 1):
+        """`count` steps; the kernels are queued without reading anything back."""
         feed = self.control.debris_feed_on
         if self.serial:  # one kernel for both calls: each compiled kernel costs seconds
-            if self.verlet and not self.forces_valid:
-                self._steps_serial(1, 0, feed)  # forces only, so the first half kick has them
+            if not self.forces_valid:
+                self._steps_serial(1, 0, feed)  # forces only, so the first kick has them
             self._steps_serial(count, 1, feed)
         else:
-            if self.verlet and not self.forces_valid:
-                self._step_kernel(0, feed)
-            for _ in range(count):
-                self._step_kernel(1, feed)
+            if not self.forces_valid:
+                self._step_kernel(0, 0, 0, feed)
+            for k in range(count):
+                self._step_kernel(k, 1, int(k > 0), feed)
+            self._finish(count, 1)
         self.forces_valid = True
         self.state.steps += count
 
@@ -190,7 +173,7 @@ class Solver:
         for m in range(self.m):
             if m < md.params.n_bonds[None]:
                 a, b = md.bond_pairs[m][0], md.bond_pairs[m][1]
-                strain, dir_a, dir_b, twist, ra, rb, gap, gap_vel = bond_state(
+                strain, dir_a, dir_b, twist, ra, rb, gap, gap_vel, axis = bond_state(
                     s.elem_pos[a], s.elem_quat[a], s.elem_vel[a], s.elem_omega[a], md.bond_attach_a[m],
                     s.elem_pos[b], s.elem_quat[b], s.elem_vel[b], s.elem_omega[b], md.bond_attach_b[m],
                     md.bond_rest_length[m])
@@ -216,80 +199,135 @@ class Solver:
 
     # ------------------------------------------------------------------ kernels
     @ti.kernel
-    def _step_kernel(self, advance: ti.i32, feed: ti.template()):
-        # advance = 0 only evaluates forces; one kernel serves both so it is compiled once.
-        # feed (compile time): record collision energies for fine debris; without debris the
-        # kernel has none of that code
-        self._one_step(advance, feed)
+    def _step_kernel(self, k: ti.i32, advance: ti.i32, close: ti.i32, feed: ti.template()):
+        # k: the step's place in this call; advance = 0 only evaluates forces (one kernel serves
+        # both, so it is compiled once); close: the step before it is still to be closed. feed
+        # (compile time): record collision energies for fine debris; without debris the kernel
+        # has none of that code
+        self._one_step(k, advance, close, feed)
 
     @ti.kernel
     def _steps_serial(self, count: ti.i32, advance: ti.i32, feed: ti.template()):
-        # the same step, its loops nested in a serial loop: one launch, one core, no thread-pool
+        # the same steps, their loops nested in a serial loop: one launch, one core, no thread-pool
         # round trip per loop (which at a few thousand elements costs more than the loop's work)
         ti.loop_config(serialize=True)
-        for _ in range(count):
-            self._one_step(advance, feed)
+        for k in range(count):
+            self._one_step(k, advance, ti.select(k > 0, 1, 0), feed)
+        self._close(count, advance)
+
+    @ti.kernel
+    def _finish(self, count: ti.i32, advance: ti.i32):
+        self._close(count, advance)
 
     @ti.func
-    def _one_step(self, advance, feed: ti.template()):
+    def _one_step(self, k, advance, close, feed: ti.template()):
         P, s = self.model.params, self.state
         h = P.dt[None] * advance
-        # time from an integer step count: summing dt in f32 drifts by ~1e-5 s per second
-        s.step_index[None] += advance
-        s.time[None] = ti.cast(s.step_index[None], float) * P.dt[None]
-        if ti.static(self.verlet):
-            self._integrate(0.5 * h, h, True)  # half kick with last step's forces, drift, launch due balls
-            self._forces(feed)
-            self._integrate(0.5 * h, 0.0, False)
-        else:
-            self._integrate(0.0, 0.0, True)
-            self._forces(feed)
-            self._integrate(h, h, False)
+        # the clock from an integer step count (summing dt in f32 drifts by ~1e-5 s per second);
+        # the State's clock is written once, at the end of the call
+        step_no = s.step_index[None] + k + advance
+        t_now = ti.cast(step_no, float) * P.dt[None]
+        parity = step_no & 1
+        self._open(h, close, parity, t_now)
+        rebuild = self.grid.rebuild_now(parity, P.skin[None])
+        self._bonds(rebuild, t_now)
+        self._gather(rebuild, feed)
 
-    # ------------------------------------------------------------------ integration
     @ti.func
-    def _integrate(self, h_kick, h_drift, launch: ti.template()):
-        """Kick velocities by h_kick, then drift positions and orientations by h_drift.
+    def _close(self, count, advance):
+        """The end of a call of `count` steps: the last step's closing half kick and sleep test, the
+        clock, and the bond loop's compaction (in a serial task: a few times per break-up)."""
+        P, s = self.model.params, self.state
+        h = P.dt[None] * advance
+        if ti.static(self.verlet):
+            for i in range(self.n + self.b):  # the test inside: a loop inside an `if` runs serially
+                if advance and i < self.n:
+                    self._close_element(i, h)
+                elif advance:
+                    self._kick_ball(i - self.n, 0.5 * h)
+        s.step_index[None] += count * advance
+        s.time[None] = ti.cast(s.step_index[None], float) * P.dt[None]
+        if ti.static(self.compaction_on):
+            self._compact_bonds()
 
-        One loop per body kind (each parallel loop costs a thread-pool round trip, which at 2048
-        elements is a good part of a step).
-        """
-        md, s, c, sc = self.model, self.state, self.control, self.scratch
-        drag = ti.exp(-c.drag_per_s[None] * h_kick)  # only while settling; 1 otherwise
-        alpha = md.params.local_damping[None]
-        for i in range(self.n):
-            if self._is_awake(i):
-                f, tq = s.elem_force[i], s.elem_torque[i]
-                if ti.static(self.damping_on):
-                    # Cundall's non-viscous local damping of the forces the element's bonds and
-                    # contacts exert (not its weight, so free fall stays exact): each component
-                    # loses alpha |F| against the motion, the same fraction of energy per cycle
-                    # for a slow sway of a standing shape as for a bond's vibration
-                    inner = f - c.gravity[None] / md.elem_inv_mass[i]
-                    f -= alpha * ti.abs(inner) * ti.math.sign(s.elem_vel[i])
-                    tq -= alpha * ti.abs(tq) * ti.math.sign(s.elem_omega[i])
-                s.elem_vel[i] = drag * (s.elem_vel[i] + h_kick * f * md.elem_inv_mass[i])
-                # isotropic inertia: no gyroscopic term
-                s.elem_omega[i] = drag * (s.elem_omega[i] + h_kick * tq * md.elem_inv_inertia[i])
-                if h_drift != 0.0:
-                    s.elem_pos[i] += h_drift * s.elem_vel[i]
-                    s.elem_quat[i] = quat_mul(quat_from_rotvec(h_drift * s.elem_omega[i]), s.elem_quat[i]).normalized()
-                    moved = s.elem_pos[i] - sc.pos_at_build[i]
-                    ti.atomic_max(sc.max_drift2[None], moved.dot(moved))
-            if ti.static(self.sleep_on and not launch):  # end of the step: who sleeps, who wakes
-                self._sleep_or_wake(i)
-        for k in range(self.b):
-            if s.ball_active[k]:
-                s.ball_vel[k] += h_kick * s.ball_force[k] * s.ball_inv_mass[k]
-                s.ball_omega[k] += h_kick * s.ball_torque[k] * s.ball_inv_inertia[k]
-                s.ball_pos[k] += h_drift * s.ball_vel[k]
-                s.ball_quat[k] = quat_mul(quat_from_rotvec(h_drift * s.ball_omega[k]), s.ball_quat[k]).normalized()
-            elif ti.static(launch) and s.time[None] >= c.ball_launch_time[k]:
-                s.ball_active[k] = 1  # enters with zero force: its contacts are computed this step
-                # where it would be had it flown since its launch time (no step is lost)
-                s.ball_pos[k] += (s.time[None] - c.ball_launch_time[k]) * s.ball_vel[k]
-                s.ball_force[k] = ti.Vector([0.0, 0.0, 0.0])
-                s.ball_torque[k] = ti.Vector([0.0, 0.0, 0.0])
+    # ------------------------------------------------------------------ loop 1: bodies
+    @ti.func
+    def _open(self, h, close, parity, t_now):
+        for k in range(self.n_bodies_loop):
+            self.grid.open_step(k, parity)
+            if k < self.n:
+                if ti.static(self.verlet):
+                    if close:
+                        self._close_element(k, h)
+                    self._kick(k, 0.5 * h)
+                    self._drift(k, h, parity)
+                else:  # symplectic Euler: the kick with this position's forces, then the drift
+                    self._kick(k, h)
+                    self._drift(k, h, parity)
+                    if ti.static(self.sleep_on):
+                        self._sleep_or_wake(k)
+            elif k < self.n + self.b:
+                self._open_ball(k - self.n, h, close, parity, t_now)
+
+    @ti.func
+    def _close_element(self, i, h):
+        self._kick(i, 0.5 * h)
+        if ti.static(self.sleep_on):  # the end of a step: who sleeps, who wakes
+            self._sleep_or_wake(i)
+
+    @ti.func
+    def _kick(self, i, h_kick):
+        md, s, c = self.model, self.state, self.control
+        if self._is_awake(i):
+            drag = ti.exp(-c.drag_per_s[None] * h_kick)  # only while settling; 1 otherwise
+            f, tq = s.elem_force[i], s.elem_torque[i]
+            if ti.static(self.damping_on):
+                # Cundall's non-viscous local damping of the forces the element's bonds and
+                # contacts exert (not its weight, so free fall stays exact): each component
+                # loses alpha |F| against the motion, the same fraction of energy per cycle
+                # for a slow sway of a standing shape as for a bond's vibration
+                alpha = md.params.local_damping[None]
+                inner = f - c.gravity[None] / md.elem_inv_mass[i]
+                f -= alpha * ti.abs(inner) * ti.math.sign(s.elem_vel[i])
+                tq -= alpha * ti.abs(tq) * ti.math.sign(s.elem_omega[i])
+            s.elem_vel[i] = drag * (s.elem_vel[i] + h_kick * f * md.elem_inv_mass[i])
+            # isotropic inertia: no gyroscopic term
+            s.elem_omega[i] = drag * (s.elem_omega[i] + h_kick * tq * md.elem_inv_inertia[i])
+
+    @ti.func
+    def _drift(self, i, h, parity):
+        s = self.state
+        if self._is_awake(i) and h != 0.0:
+            s.elem_pos[i] += h * s.elem_vel[i]
+            s.elem_quat[i] = quat_mul(quat_from_rotvec(h * s.elem_omega[i]), s.elem_quat[i]).normalized()
+            self.grid.moved(i, s.elem_pos[i], parity)
+
+    @ti.func
+    def _kick_ball(self, k, h_kick):
+        s = self.state
+        if s.ball_active[k]:
+            s.ball_vel[k] += h_kick * s.ball_force[k] * s.ball_inv_mass[k]
+            s.ball_omega[k] += h_kick * s.ball_torque[k] * s.ball_inv_inertia[k]
+
+    @ti.func
+    def _open_ball(self, k, h, close, parity, t_now):
+        s, c = self.state, self.control
+        if s.ball_active[k]:
+            if ti.static(self.verlet):
+                if close:
+                    self._kick_ball(k, 0.5 * h)
+                self._kick_ball(k, 0.5 * h)
+            else:
+                self._kick_ball(k, h)
+            s.ball_pos[k] += h * s.ball_vel[k]
+            s.ball_quat[k] = quat_mul(quat_from_rotvec(h * s.ball_omega[k]), s.ball_quat[k]).normalized()
+        elif t_now >= c.ball_launch_time[k]:
+            s.ball_active[k] = 1  # enters with zero force: its contacts are computed this step
+            # where it would be had it flown since its launch time (no step is lost)
+            s.ball_pos[k] += (t_now - c.ball_launch_time[k]) * s.ball_vel[k]
+            s.ball_force[k] = ti.Vector([0.0, 0.0, 0.0])
+            s.ball_torque[k] = ti.Vector([0.0, 0.0, 0.0])
+        self.grid.ball_moved(k, s.ball_pos[k], parity)
 
     @ti.func
     def _is_awake(self, i):
@@ -301,7 +339,7 @@ class Solver:
     @ti.func
     def _sleep_or_wake(self, i):
         """Count an awake element's still steps and put it to sleep after sleep_steps; apply the
-        wake-ups this step's force loops wrote (to elem_wake, never to elem_awake, which they
+        wake-ups the last step's force loops wrote (to elem_wake, never to elem_awake, which they
         read: the outcome cannot depend on the loops' thread order)."""
         P, s, c = self.model.params, self.state, self.control
         if s.elem_awake[i]:
@@ -327,25 +365,15 @@ class Solver:
         if ti.static(self.sleep_on):
             self.state.elem_wake[i] = 1  # every writer writes 1: the race is harmless
 
-    # ------------------------------------------------------------------ forces
-    @ti.func
-    def _forces(self, feed: ti.template()):
-        if ti.static(self.compaction_on):
-            self._compact_bonds()  # last step's breaks; shares the serial task that opens _build_grid
-        self._build_grid()
-        self._bond_forces()
-        self._element_forces(feed)
-        self._ball_forces()
-
+    # ------------------------------------------------------------------ loop 2: bonds
     @ti.func
     def _compact_bonds(self):
         """Drop the broken bonds from the bond loop's list once they are compact_fraction of it.
 
         In order, so the loop visits the intact bonds in the same order as before and the results
-        do not change. The loop sits inside an `if`, which makes it part of a serial task (with the
-        grid's staleness test, no launch of its own): it runs a few times per break-up, and a
-        top-level loop with a run-time bound would be launched every step (on Vulkan over a grid
-        sized for the largest possible bound)."""
+        do not change. The loop sits inside an `if`, which makes it a serial task (at the end of a
+        call, not in every step: a top-level loop with a run-time bound would be launched every
+        time, on Vulkan over a grid sized for the largest possible bound)."""
         sc = self.scratch
         if sc.bonds_broken_pending[None] > self.model.params.compact_fraction[None] * sc.n_active_bonds[None]:
             kept = 0
@@ -359,117 +387,52 @@ class Solver:
             sc.bond_compactions[None] += 1
 
     @ti.func
-    def _build_grid(self):
-        """Hash the elements into cells of the list reach and rebuild every neighbour list, but only
-        when the lists are stale (an element moved half the skin, or positions were written).
-
-        Each loop tests the flag itself rather than sitting inside one `if`: Taichi parallelises
-        only loops at the top level of a kernel."""
-        sc, s = self.scratch, self.state
-        cell_size = self.model.params.cell_size[None]
-        if sc.max_drift2[None] > (0.5 * self.model.params.skin[None]) ** 2:
-            sc.grid_stale[None] = 1
-        for k in range(self.nb):
-            if sc.grid_stale[None]:
-                sc.bucket_count[k] = 0
-        for i in range(self.n):
-            if sc.grid_stale[None]:
-                c = ti.cast(ti.floor(s.elem_pos[i] / cell_size), ti.i32)
-                sc.elem_cell[i] = c
-                h = hash_cell(c, self.nb)
-                sc.elem_bucket[i] = h
-                ti.atomic_add(sc.bucket_count[h], 1)
-        ti.loop_config(serialize=True)
-        for k in range(self.nb):
-            if sc.grid_stale[None]:
-                sc.bucket_start[k] = 0 if k == 0 else sc.bucket_start[k - 1] + sc.bucket_count[k - 1]
-                sc.bucket_cursor[k] = sc.bucket_start[k]
-        for i in range(self.n):
-            if sc.grid_stale[None]:
-                slot = ti.atomic_add(sc.bucket_cursor[sc.elem_bucket[i]], 1)
-                sc.sorted_elem[slot] = i
-        for k in range(self.nb):  # scatter order is racy: sort each (short) bucket for determinism
-            if sc.grid_stale[None]:
-                start = sc.bucket_start[k]
-                for a in range(start + 1, start + sc.bucket_count[k]):
-                    key = sc.sorted_elem[a]
-                    c = a - 1
-                    while c >= start and sc.sorted_elem[c] > key:
-                        sc.sorted_elem[c + 1] = sc.sorted_elem[c]
-                        c -= 1
-                    sc.sorted_elem[c + 1] = key
-        for i in range(self.n):
-            if sc.grid_stale[None]:
-                self._build_list(i)
-        if sc.grid_stale[None]:
-            sc.grid_stale[None] = 0
-            sc.max_drift2[None] = 0.0
-            sc.grid_builds[None] += 1
-
-    @ti.func
-    def _build_list(self, i):
-        sc, s = self.scratch, self.state
-        reach = self.model.params.list_reach[None]
-        xi, ci = s.elem_pos[i], sc.elem_cell[i]
-        count = 0
-        for nbr in range(27):  # a run-time loop: unrolling it 27x made compilation take ~40 s
-            cc = ci + ti.Vector([nbr % 3 - 1, (nbr // 3) % 3 - 1, nbr // 9 - 1])
-            h = hash_cell(cc, self.nb)
-            for slot in range(sc.bucket_start[h], sc.bucket_start[h] + sc.bucket_count[h]):
-                j = sc.sorted_elem[slot]
-                if j != i and same_cell(sc.elem_cell[j], cc):
-                    d = s.elem_pos[j] - xi
-                    if d.dot(d) < reach * reach:
-                        if count < self.cap:
-                            sc.nbr_list[i, count] = j
-                        count += 1
-        if count > self.cap:
-            ti.atomic_max(sc.nbr_overflow[None], count - self.cap)
-            count = self.cap
-        sc.nbr_count[i] = count
-        sc.pos_at_build[i] = xi
-
-    @ti.func
-    def _bond_forces(self):
-        md, P, s, c, sc = self.model, self.model.params, self.state, self.control, self.scratch
-        k_b, k_t, eta_b, wake_load = P.k_b[None], P.k_t[None], P.eta_b[None], P.wake_load[None]
+    def _bonds(self, rebuild, t_now):
+        P, s, sc = self.model.params, self.state, self.scratch
+        cell_size = P.cell_size[None]
         # a compile-time bound and a test, not range(n_active_bonds): Vulkan launches a loop with a
         # run-time bound over a grid for the largest possible count (60x slower steps on lavapipe)
-        for k in range(self.m):
+        for k in range(self.n_bonds_loop):
+            if rebuild and k < self.n:
+                self.grid.insert(k, s.elem_pos[k], cell_size)
             if k < sc.n_active_bonds[None]:
-                m = sc.bond_active[k]
-                a, b = md.bond_pairs[m][0], md.bond_pairs[m][1]
-                if s.bond_intact[m] and (self._is_awake(a) or self._is_awake(b)):  # two sleepers hold still
-                    strain, dir_a, dir_b, twist, ra, rb, gap, gap_vel = bond_state(
-                        s.elem_pos[a], s.elem_quat[a], s.elem_vel[a], s.elem_omega[a], md.bond_attach_a[m],
-                        s.elem_pos[b], s.elem_quat[b], s.elem_vel[b], s.elem_omega[b], md.bond_attach_b[m], md.bond_rest_length[m])
-                    p = c.bond_strength[m]
-                    code = 0
-                    if c.breaking_enabled[None]:
-                        code = self._break_code(m, strain, dir_a, dir_b, twist, p)
-                        if ti.static(self.sleep_on):
-                            # a sleeper is a fixed end: wake it once the bond carries a good part of
-                            # what would break it, so slow creep cannot snap bonds against it
-                            if code == 0 and not (self._is_awake(a) and self._is_awake(b)):
-                                if self._break_code(m, strain, dir_a, dir_b, twist, p * wake_load) != 0:
-                                    self._wake(a)
-                                    self._wake(b)
-                    if code != 0:
-                        self._wake(a)
-                        self._wake(b)
-                        s.bond_intact[m] = 0
-                        ti.atomic_add(sc.bonds_broken_pending[None], 1)
-                        s.bond_broken_by[m] = code
-                        s.bond_broken_time[m] = s.time[None]
-                        # what the spring held is released into its two elements (fine debris feed on it)
-                        s.bond_break_energy[m] = 0.5 * k_b * gap.dot(gap) + 0.5 * k_t * twist * twist
-                    else:
-                        fa = k_b * gap + eta_b * gap_vel
-                        axis = (s.elem_pos[b] - s.elem_pos[a]).normalized()
-                        t_twist = k_t * twist * axis
-                        sc.bond_force_a[m] = fa
-                        sc.bond_torque_a[m] = ra.cross(fa) + t_twist
-                        sc.bond_torque_b[m] = rb.cross(-fa) - t_twist
+                self._bond_force(sc.bond_active[k], t_now)
+
+    @ti.func
+    def _bond_force(self, m, t_now):
+        md, P, s, c, sc = self.model, self.model.params, self.state, self.control, self.scratch
+        a, b = md.bond_pairs[m][0], md.bond_pairs[m][1]
+        if s.bond_intact[m] and (self._is_awake(a) or self._is_awake(b)):  # two sleepers hold still
+            k_b, k_t = P.k_b[None], P.k_t[None]
+            strain, dir_a, dir_b, twist, ra, rb, gap, gap_vel, axis = bond_state(
+                s.elem_pos[a], s.elem_quat[a], s.elem_vel[a], s.elem_omega[a], md.bond_attach_a[m],
+                s.elem_pos[b], s.elem_quat[b], s.elem_vel[b], s.elem_omega[b], md.bond_attach_b[m], md.bond_rest_length[m])
+            p = c.bond_strength[m]
+            code = 0
+            if c.breaking_enabled[None]:
+                code = self._break_code(m, strain, dir_a, dir_b, twist, p)
+                if ti.static(self.sleep_on):
+                    # a sleeper is a fixed end: wake it once the bond carries a good part of
+                    # what would break it, so slow creep cannot snap bonds against it
+                    if code == 0 and not (self._is_awake(a) and self._is_awake(b)):
+                        if self._break_code(m, strain, dir_a, dir_b, twist, p * P.wake_load[None]) != 0:
+                            self._wake(a)
+                            self._wake(b)
+            if code != 0:
+                self._wake(a)
+                self._wake(b)
+                s.bond_intact[m] = 0
+                ti.atomic_add(sc.bonds_broken_pending[None], 1)
+                s.bond_broken_by[m] = code
+                s.bond_broken_time[m] = t_now
+                # what the spring held is released into its two elements (fine debris feed on it)
+                s.bond_break_energy[m] = 0.5 * k_b * gap.dot(gap) + 0.5 * k_t * twist * twist
+            else:
+                fa = k_b * gap + P.eta_b[None] * gap_vel
+                t_twist = k_t * twist * axis
+                sc.bond_force_a[m] = fa
+                sc.bond_torque_a[m] = ra.cross(fa) + t_twist
+                sc.bond_torque_b[m] = rb.cross(-fa) - t_twist
 
     @ti.func
     def _break_code(self, m, strain, dir_a, dir_b, twist, p):
@@ -486,11 +449,23 @@ class Solver:
             code = 3
         return code
 
+    # ------------------------------------------------------------------ loop 3: gather
     @ti.func
-    def _element_forces(self, feed: ti.template()):
-        for i in range(self.n):
-            if self._is_awake(i):
-                self._element_force(i, feed)
+    def _gather(self, rebuild, feed: ti.template()):
+        P, s = self.model.params, self.state
+        for i in range(self.n + self.b):
+            if i < self.n:
+                if rebuild:
+                    self.grid.build_list(i, s.elem_pos, P.list_reach[None])
+                if self._is_awake(i):
+                    self._element_force(i, feed)
+            else:
+                k = i - self.n
+                if rebuild:  # waiting balls too: their lists are ready when they launch
+                    reach = s.ball_radius[k] + P.elem_radius[None] + P.skin[None]
+                    self.grid.build_ball_list(k, s.ball_pos[k], reach, s.elem_pos, P.cell_size[None])
+                if s.ball_active[k]:
+                    self._ball_force(k)
 
     @ti.func
     def _element_force(self, i, feed: ti.template()):
@@ -523,8 +498,9 @@ class Solver:
                 s.elem_anchored[i] = 0
             else:
                 force += -P.k_b[None] * offset - P.eta_b[None] * vi
-        for slot in range(sc.nbr_count[i]):
-            j = sc.nbr_list[i, slot]
+        g = self.grid
+        for slot in range(g.nbr_count[i]):
+            j = g.nbr_list[i, slot]
             if ti.static(self.sleep_on):
                 if moving and (s.elem_pos[j] - xi).norm() < 2.0 * r:
                     self._wake(j)
@@ -555,41 +531,33 @@ class Solver:
         s.elem_torque[i] = torque
 
     @ti.func
-    def _ball_forces(self):
-        P, s, c, sc = self.model.params, self.state, self.control, self.scratch
-        r, cell_size = P.elem_radius[None], P.cell_size[None]
+    def _ball_force(self, k):
+        P, s, g = self.model.params, self.state, self.grid
+        r = P.elem_radius[None]
         k_c, eta_cn, eta_ct, mu = P.k_c[None], P.eta_cn[None], P.eta_ct[None], P.mu[None]
-        for k in range(self.b):
-            if s.ball_active[k]:
-                xk, vk, wk, rk = s.ball_pos[k], s.ball_vel[k], s.ball_omega[k], s.ball_radius[k]
-                force = c.gravity[None] / s.ball_inv_mass[k]
-                torque = ti.Vector([0.0, 0.0, 0.0])
-                reach = rk + r + 0.5 * P.skin[None]  # elements may be half a skin from where they were hashed
-                lo = ti.cast(ti.floor((xk - reach) / cell_size), ti.i32)
-                hi = ti.cast(ti.floor((xk + reach) / cell_size), ti.i32)
-                for cx in range(lo[0], hi[0] + 1):
-                    for cy in range(lo[1], hi[1] + 1):
-                        for cz in range(lo[2], hi[2] + 1):
-                            cc = ti.Vector([cx, cy, cz])
-                            h = hash_cell(cc, self.nb)
-                            for slot in range(sc.bucket_start[h], sc.bucket_start[h] + sc.bucket_count[h]):
-                                j = sc.sorted_elem[slot]
-                                if same_cell(sc.elem_cell[j], cc):
-                                    self._wake(j)  # within reach of a ball
-                                    fc, tc = sphere_contact(xk, vk, wk, rk, s.elem_pos[j], s.elem_vel[j], s.elem_omega[j], r,
-                                                            k_c, eta_cn, eta_ct, mu)
-                                    force += fc
-                                    torque += tc
-                for o in range(self.b):
-                    if o != k and s.ball_active[o]:
-                        fc, tc = sphere_contact(xk, vk, wk, rk, s.ball_pos[o], s.ball_vel[o], s.ball_omega[o],
-                                                s.ball_radius[o], k_c, eta_cn, eta_ct, mu)
-                        force += fc
-                        torque += tc
-                if ti.static(self.floor_on):
-                    fc, tc = floor_contact(xk, vk, wk, rk, P.floor_y[None], P.k_f[None], P.eta_fn[None],
-                                           P.eta_ft[None], P.mu_f[None])
-                    force += fc
-                    torque += tc
-                s.ball_force[k] = force
-                s.ball_torque[k] = torque
+        xk, vk, wk, rk = s.ball_pos[k], s.ball_vel[k], s.ball_omega[k], s.ball_radius[k]
+        force = self.control.gravity[None] / s.ball_inv_mass[k]
+        torque = ti.Vector([0.0, 0.0, 0.0])
+        wake_reach = rk + r + 0.5 * P.skin[None]  # a sleeper this close may be touched before the next step
+        for slot in range(g.ball_count[k]):
+            j = g.ball_list[k, slot]
+            if ti.static(self.sleep_on):
+                if (s.elem_pos[j] - xk).norm() < wake_reach:
+                    self._wake(j)
+            fc, tc = sphere_contact(xk, vk, wk, rk, s.elem_pos[j], s.elem_vel[j], s.elem_omega[j], r,
+                                    k_c, eta_cn, eta_ct, mu)
+            force += fc
+            torque += tc
+        for o in range(self.b):
+            if o != k and s.ball_active[o]:
+                fc, tc = sphere_contact(xk, vk, wk, rk, s.ball_pos[o], s.ball_vel[o], s.ball_omega[o],
+                                        s.ball_radius[o], k_c, eta_cn, eta_ct, mu)
+                force += fc
+                torque += tc
+        if ti.static(self.floor_on):
+            fc, tc = floor_contact(xk, vk, wk, rk, P.floor_y[None], P.k_f[None], P.eta_fn[None],
+                                   P.eta_ft[None], P.mu_f[None])
+            force += fc
+            torque += tc
+        s.ball_force[k] = force
+        s.ball_torque[k] = torque

@@ -1,0 +1,179 @@
+"""Contact neighbour lists with a skin, made from a hashed grid of fixed-capacity buckets.
+
+Every element keeps the list of elements within 2r + skin of it when the lists were last made,
+and every ball the elements within its radius + r + skin; the lists stay valid while no element or
+ball has moved more than half the skin since (two bodies closing in each move at most that), so
+they are remade only then. The step tracks the largest move with one atomic max per step.
+
+Made in two passes that fit the step's own loops (`sim.step.solver`), so a rebuild costs no launch
+of its own: the step's first loop empties the buckets, its second puts each element into the
+bucket of its cell (a slot taken with one atomic add), its third makes each body's list from the
+27 cells around it and sorts it (the bucket order is the threads' order; sorted lists keep the
+contact sums, and so the results, the same on every run). Whether this step rebuilds is decided
+from the last move and a request from the host, both fixed for the step's second and third loop:
+
+- `drift2[p]`, the largest squared move in the step of parity p (each step resets the other one);
+- `rebuild_request`: the host writes 2 (positions written from outside), the next step's first
+  loop makes it 1 (this step rebuilds) and the one after 0. No host read is ever needed.
+"""
+import taichi as ti
+
+from sim.step.forces import hash_cell, same_cell
+
+# Spheres of radius r whose centres lie within 2r + skin (skin <= r) of a centre: at most
+# 0.74 x ((3r + r) / r)^3 ~ 47 by packing density, ~14 for the default skin of 1 r; 48 never
+# overflows without deep overlaps (an overflow is counted and reported by check_health)
+NEIGHBOUR_CAPACITY = 48
+# elements per bucket: a cell of 3r holds at most ~5 spheres of radius r, and one bucket in ~10
+# shares two cells (twice as many buckets as elements)
+BUCKET_CAPACITY = 16
+BALL_LIST_CAPACITY = 2048
+
+
+def _next_pow2(n: int) -> int:
+    return 1 << max(6, int(n - 1).bit_length())
+
+
+@ti.data_oriented
+class NeighbourGrid:
+    def __init__(self, n: int, n_balls: int):
+        self.n, self.b = n, n_balls
+        self.n_buckets = _next_pow2(2 * n)
+        self.list_capacity = NEIGHBOUR_CAPACITY
+        self.ball_capacity = min(BALL_LIST_CAPACITY, max(1, n))
+        self.bucket_count = ti.field(ti.i32, self.n_buckets)
+        self.bucket_elem = ti.field(ti.i32, (self.n_buckets, BUCKET_CAPACITY))
+        self.elem_cell = ti.Vector.field(3, ti.i32, n)
+        # one column past the capacity: the branch-free list fill writes every candidate somewhere
+        self.nbr_count = ti.field(ti.i32, n)
+        self.nbr_list = ti.field(ti.i32, (n, NEIGHBOUR_CAPACITY + 1))
+        self.ball_count = ti.field(ti.i32, n_balls)
+        self.ball_list = ti.field(ti.i32, (n_balls, self.ball_capacity + 1))
+        self.pos_at_build = ti.Vector.field(3, float, n)
+        self.ball_pos_at_build = ti.Vector.field(3, float, n_balls)
+        self.drift2 = ti.field(float, 2)            # m^2, largest squared move, by step parity
+        self.rebuild_request = ti.field(ti.i32, ())  # 2 written by the host, 1 this step, 0 none
+        self.builds = ti.field(ti.i32, ())          # rebuilds so far (benchmarks and tests)
+        self.overflow = ti.field(ti.i32, ())        # most bodies a list or bucket had beyond capacity
+
+    @ti.func
+    def reset(self):
+        """A fresh run: counters at zero, lists made at the next step."""
+        self.builds[None] = 0
+        self.overflow[None] = 0
+        self.rebuild_request[None] = 2
+        self.drift2[0] = 0.0
+        self.drift2[1] = 0.0
+
+    @ti.func
+    def request_rebuild(self):
+        self.rebuild_request[None] = 2
+
+    # --- the step's first loop ------------------------------------------------
+    @ti.func
+    def open_step(self, k, parity):
+        """Loop index k of the step's first loop: empty bucket k; index 0 also moves the request on
+        and resets the other parity's move."""
+        if k == 0:
+            self.drift2[1 - parity] = 0.0
+            request = self.rebuild_request[None]
+            if request > 0:
+                self.rebuild_request[None] = request - 1
+        if k < self.n_buckets:
+            self.bucket_count[k] = 0
+
+    @ti.func
+    def moved(self, i, x, parity):
+        d = x - self.pos_at_build[i]
+        ti.atomic_max(self.drift2[parity], d.dot(d))
+
+    @ti.func
+    def ball_moved(self, k, x, parity):
+        d = x - self.ball_pos_at_build[k]
+        ti.atomic_max(self.drift2[parity], d.dot(d))
+
+    @ti.func
+    def rebuild_now(self, parity, skin):
+        """Whether this step remakes the lists (the same answer in the step's second and third loop)."""
+        return self.rebuild_request[None] == 1 or self.drift2[parity] > (0.5 * skin) ** 2
+
+    # --- the second loop ------------------------------------------------------
+    @ti.func
+    def insert(self, i, x, cell_size):
+        c = ti.cast(ti.floor(x / cell_size), ti.i32)
+        self.elem_cell[i] = c
+        h = hash_cell(c, self.n_buckets)
+        slot = ti.atomic_add(self.bucket_count[h], 1)
+        if slot < BUCKET_CAPACITY:
+            self.bucket_elem[h, slot] = i
+        else:
+            ti.atomic_max(self.overflow[None], slot + 1 - BUCKET_CAPACITY)
+        if i == 0:
+            self.builds[None] += 1
+
+    # --- the third loop ---------------------------------------------------------
+    @ti.func
+    def build_list(self, i, pos, reach):
+        """Element i's list: the elements within `reach` of it, in index order."""
+        xi, ci = pos[i], self.elem_cell[i]
+        count = 0
+        cap = self.list_capacity
+        r2 = reach * reach
+        for dz in range(-1, 2):  # run-time loops: unrolling the 27 cells made compiling take ~40 s
+            for dy in range(-1, 2):
+                for dx in range(-1, 2):
+                    cc = ci + ti.Vector([dx, dy, dz])
+                    h = hash_cell(cc, self.n_buckets)
+                    for slot in range(ti.min(self.bucket_count[h], BUCKET_CAPACITY)):
+                        j = self.bucket_elem[h, slot]
+                        d = pos[j] - xi
+                        # branch-free: which candidates pass is unpredictable, a branch per test cost 2x
+                        ok = same_cell(self.elem_cell[j], cc) & (d.dot(d) < r2) & (j != i)
+                        self.nbr_list[i, ti.min(count, cap)] = j
+                        count += ti.cast(ok, ti.i32)
+        if count > cap:
+            ti.atomic_max(self.overflow[None], count - cap)
+            count = cap
+        _sort_row(self.nbr_list, i, 0, count)
+        self.nbr_count[i] = count
+        self.pos_at_build[i] = xi
+
+    @ti.func
+    def build_ball_list(self, k, xk, reach, pos, cell_size):
+        """Ball k's list: the elements within `reach` of its centre, cell by cell, each cell's in
+        index order."""
+        lo = ti.cast(ti.floor((xk - reach) / cell_size), ti.i32)
+        hi = ti.cast(ti.floor((xk + reach) / cell_size), ti.i32)
+        count = 0
+        cap = self.ball_capacity
+        for cx in range(lo[0], hi[0] + 1):
+            for cy in range(lo[1], hi[1] + 1):
+                for cz in range(lo[2], hi[2] + 1):
+                    cc = ti.Vector([cx, cy, cz])
+                    h = hash_cell(cc, self.n_buckets)
+                    first = count
+                    for slot in range(ti.min(self.bucket_count[h], BUCKET_CAPACITY)):
+                        j = self.bucket_elem[h, slot]
+                        d = pos[j] - xk
+                        if same_cell(self.elem_cell[j], cc) and d.dot(d) < reach * reach:
+                            self.ball_list[k, ti.min(count, cap)] = j
+                            count += 1
+                    _sort_row(self.ball_list, k, first, ti.min(count, cap))
+        if count > cap:
+            ti.atomic_max(self.overflow[None], count - cap)
+            count = cap
+        self.ball_count[k] = count
+        self.ball_pos_at_build[k] = xk
+
+
+@ti.func
+def _sort_row(rows: ti.template(), row, lo, hi):
+    """Insertion sort of rows[row, lo:hi] (short: a list is ~10-20 long, a cell's part of a ball's
+    list at most a bucket)."""
+    for a in range(lo + 1, hi):
+        key = rows[row, a]
+        c = a - 1
+        while c >= lo and rows[row, c] > key:
+            rows[row, c + 1] = rows[row, c]
+            c -= 1
+        rows[row, c + 1] = key
