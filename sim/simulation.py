@@ -121,8 +121,8 @@ class Simulation:
         t0 = time.perf_counter()
         self.solver.step(count)
         if self.debris is not None:  # one launch per call: sheds and moves the debris up to now
-            self.debris.advance(self.time_s)
-        self._sync()
+            self.debris.advance(self.state.steps * self.dt)  # the host's clock: reading the State's would sync
+        self._sync()  # the call's one host synchronisation (so wall_time_s is the stepping's)
         self.wall_time_s += time.perf_counter() - t0
 
     def enable_debris(self, enabled: bool = True):

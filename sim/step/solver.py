@@ -203,8 +203,15 @@ class Solver:
         # k: the step's place in this call; advance = 0 only evaluates forces (one kernel serves
         # both, so it is compiled once); close: the step before it is still to be closed. feed
         # (compile time): record collision energies for fine debris; without debris the kernel
-        # has none of that code
-        self._one_step(k, advance, close, feed)
+        # has none of that code. Nothing but the three loops at the top level, the arguments read
+        # inside them: any statement there (even an argument passed to a function) is a serial
+        # task, a launch of its own on a GPU
+        for i in range(self.n_bodies_loop):
+            self._open(i, k, advance, close)
+        for i in range(self.n_bonds_loop):
+            self._bonds(i, k, advance)
+        for i in range(self.n + self.b):
+            self._gather(i, k, advance, feed)
 
     @ti.kernel
     def _steps_serial(self, count: ti.i32, advance: ti.i32, feed: ti.template()):
@@ -212,7 +219,13 @@ class Solver:
         # round trip per loop (which at a few thousand elements costs more than the loop's work)
         ti.loop_config(serialize=True)
         for k in range(count):
-            self._one_step(k, advance, ti.select(k > 0, 1, 0), feed)
+            close = ti.select(k > 0, 1, 0)
+            for i in range(self.n_bodies_loop):
+                self._open(i, k, advance, close)
+            for i in range(self.n_bonds_loop):
+                self._bonds(i, k, advance)
+            for i in range(self.n + self.b):
+                self._gather(i, k, advance, feed)
         self._close(count, advance)
 
     @ti.kernel
@@ -220,18 +233,17 @@ class Solver:
         self._close(count, advance)
 
     @ti.func
-    def _one_step(self, k, advance, close, feed: ti.template()):
-        P, s = self.model.params, self.state
-        h = P.dt[None] * advance
-        # the clock from an integer step count (summing dt in f32 drifts by ~1e-5 s per second);
-        # the State's clock is written once, at the end of the call
-        step_no = s.step_index[None] + k + advance
-        t_now = ti.cast(step_no, float) * P.dt[None]
-        parity = step_no & 1
-        self._open(h, close, parity, t_now)
-        rebuild = self.grid.rebuild_now(parity, P.skin[None])
-        self._bonds(rebuild, t_now)
-        self._gather(rebuild, feed)
+    def _clock(self, k, advance):
+        """(h, t_now, parity) of step k of this call: the clock from an integer step count (summing
+        dt in f32 drifts by ~1e-5 s per second); the State's clock is written once, by _close."""
+        dt = self.model.params.dt[None]
+        step_no = self.state.step_index[None] + k + advance
+        return dt * advance, ti.cast(step_no, float) * dt, step_no & 1
+
+    @ti.func
+    def _rebuild_now(self, k, advance):
+        h, t_now, parity = self._clock(k, advance)
+        return self.grid.rebuild_now(parity, self.model.params.skin[None])
 
     @ti.func
     def _close(self, count, advance):
@@ -252,22 +264,22 @@ class Solver:
 
     # ------------------------------------------------------------------ loop 1: bodies
     @ti.func
-    def _open(self, h, close, parity, t_now):
-        for k in range(self.n_bodies_loop):
-            self.grid.open_step(k, parity)
-            if k < self.n:
-                if ti.static(self.verlet):
-                    if close:
-                        self._close_element(k, h)
-                    self._kick(k, 0.5 * h)
-                    self._drift(k, h, parity)
-                else:  # symplectic Euler: the kick with this position's forces, then the drift
-                    self._kick(k, h)
-                    self._drift(k, h, parity)
-                    if ti.static(self.sleep_on):
-                        self._sleep_or_wake(k)
-            elif k < self.n + self.b:
-                self._open_ball(k - self.n, h, close, parity, t_now)
+    def _open(self, k, k_step, advance, close):
+        h, t_now, parity = self._clock(k_step, advance)
+        self.grid.open_step(k, parity)
+        if k < self.n:
+            if ti.static(self.verlet):
+                if close:
+                    self._close_element(k, h)
+                self._kick(k, 0.5 * h)
+                self._drift(k, h, parity)
+            else:  # symplectic Euler: the kick with this position's forces, then the drift
+                self._kick(k, h)
+                self._drift(k, h, parity)
+                if ti.static(self.sleep_on):
+                    self._sleep_or_wake(k)
+        elif k < self.n + self.b:
+            self._open_ball(k - self.n, h, close, parity, t_now)
 
     @ti.func
     def _close_element(self, i, h):
@@ -387,16 +399,16 @@ class Solver:
             sc.bond_compactions[None] += 1
 
     @ti.func
-    def _bonds(self, rebuild, t_now):
-        P, s, sc = self.model.params, self.state, self.scratch
-        cell_size = P.cell_size[None]
-        # a compile-time bound and a test, not range(n_active_bonds): Vulkan launches a loop with a
-        # run-time bound over a grid for the largest possible count (60x slower steps on lavapipe)
-        for k in range(self.n_bonds_loop):
-            if rebuild and k < self.n:
-                self.grid.insert(k, s.elem_pos[k], cell_size)
-            if k < sc.n_active_bonds[None]:
-                self._bond_force(sc.bond_active[k], t_now)
+    def _bonds(self, k, k_step, advance):
+        """Loop index k of the bond loop (a compile-time bound and a test, not range(n_active_bonds):
+        Vulkan launches a loop with a run-time bound over a grid for the largest possible count,
+        60x slower steps on lavapipe)."""
+        s, sc = self.state, self.scratch
+        h, t_now, parity = self._clock(k_step, advance)
+        if k < self.n and self._rebuild_now(k_step, advance):
+            self.grid.insert(k, s.elem_pos[k], self.model.params.cell_size[None])
+        if k < sc.n_active_bonds[None]:
+            self._bond_force(sc.bond_active[k], t_now)
 
     @ti.func
     def _bond_force(self, m, t_now):
@@ -451,21 +463,21 @@ class Solver:
 
     # ------------------------------------------------------------------ loop 3: gather
     @ti.func
-    def _gather(self, rebuild, feed: ti.template()):
+    def _gather(self, i, k_step, advance, feed: ti.template()):
         P, s = self.model.params, self.state
-        for i in range(self.n + self.b):
-            if i < self.n:
-                if rebuild:
-                    self.grid.build_list(i, s.elem_pos, P.list_reach[None])
-                if self._is_awake(i):
-                    self._element_force(i, feed)
-            else:
-                k = i - self.n
-                if rebuild:  # waiting balls too: their lists are ready when they launch
-                    reach = s.ball_radius[k] + P.elem_radius[None] + P.skin[None]
-                    self.grid.build_ball_list(k, s.ball_pos[k], reach, s.elem_pos, P.cell_size[None])
-                if s.ball_active[k]:
-                    self._ball_force(k)
+        rebuild = self._rebuild_now(k_step, advance)
+        if i < self.n:
+            if rebuild:
+                self.grid.build_list(i, s.elem_pos, P.list_reach[None])
+            if self._is_awake(i):
+                self._element_force(i, feed)
+        else:
+            k = i - self.n
+            if rebuild:  # waiting balls too: their lists are ready when they launch
+                reach = s.ball_radius[k] + P.elem_radius[None] + P.skin[None]
+                self.grid.build_ball_list(k, s.ball_pos[k], reach, s.elem_pos, P.cell_size[None])
+            if s.ball_active[k]:
+                self._ball_force(k)
 
     @ti.func
     def _element_force(self, i, feed: ti.template()):
