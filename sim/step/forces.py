@@ -7,7 +7,7 @@ import math
 
 import taichi as ti
 
-from sim.step.quat import angle_between, quat_conj, quat_mul, quat_rotate, quat_rotate_inv, twist_angle
+from sim.step.quat import angle_between, quat_conj, quat_mul, quat_rotate, quat_rotate_inv, sin_f32, twist_angle
 
 
 @ti.func
@@ -127,7 +127,7 @@ def bend_exceeds(dir_a, ref_a, dir_b, ref_b, limit):
     if limit >= 0.5 * math.pi:
         out = ti.max(angle_between(ref_a, dir_a), angle_between(ref_b, dir_b)) > limit
     else:
-        s2 = ti.sin(limit) ** 2
+        s2 = sin_f32(limit) ** 2
         ca, cb = ref_a.cross(dir_a), ref_b.cross(dir_b)
         out = (ref_a.dot(dir_a) <= 0.0 or ca.dot(ca) > s2 * ref_a.dot(ref_a) * dir_a.dot(dir_a)
                or ref_b.dot(dir_b) <= 0.0 or cb.dot(cb) > s2 * ref_b.dot(ref_b) * dir_b.dot(dir_b))

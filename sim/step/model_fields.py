@@ -106,10 +106,15 @@ class ModelFields:
         self.bond_attach_a = ti.Vector.field(3, float, mb)
         self.bond_attach_b = ti.Vector.field(3, float, mb)
         self.bond_rest_length = ti.field(float, mb)
-        # each element's bonds: adj_bond[adj_offset[i]:adj_offset[i + 1]], adj_side 0 = first end
+        # each element's bonds: adj_bond[adj_offset[i]:adj_offset[i + 1]], adj_side 0 = first end,
+        # adj_other the element at the bond's other end; bond_adj_slot: where bond m's two ends sit
+        # in that list (the bond loop writes each end's force and torque there, so an element
+        # gathers its bonds from one contiguous run)
         self.adj_offset = ti.field(ti.i32, n + 1)
         self.adj_bond = ti.field(ti.i32, 2 * mb)
         self.adj_side = ti.field(ti.i32, 2 * mb)
+        self.adj_other = ti.field(ti.i32, 2 * mb)
+        self.bond_adj_slot = ti.Vector.field(2, ti.i32, mb)
         self.elem_anchor_point = ti.Vector.field(3, float, n)
         # breaking reference (sim.step.settle): bond strain, body-frame directions and twist, and
         # the anchors' positions, of the settled wall
@@ -126,17 +131,22 @@ class ModelFields:
         self.params.assign(param_values(model.scene, model.elem_radius, m))
         attach = model.bond_attach.reshape(-1, 2, 3)
         offset, bond, side = model.adjacency
+        pairs = model.bond_pairs.reshape(-1, 2)
+        other = pairs[bond, 1 - side] if len(bond) else np.zeros(0, np.int64)
+        slot = np.zeros((m, 2), np.int64)
+        slot[bond, side] = np.arange(len(bond))
         # one kernel for every field (per-field from_numpy would compile one kernel each)
         self._upload((1.0 / model.elem_mass).astype(f), (1.0 / model.elem_inertia).astype(f),
-                     model.elem_pos0.astype(f), padded(model.bond_pairs.reshape(-1, 2), mb, np.int32),
+                     model.elem_pos0.astype(f), padded(pairs, mb, np.int32),
                      padded(attach[:, 0], mb, f), padded(attach[:, 1], mb, f), padded(model.bond_rest_length, mb, f),
-                     offset.astype(np.int32), padded(bond, 2 * mb, np.int32), padded(side, 2 * mb, np.int32))
+                     offset.astype(np.int32), padded(bond, 2 * mb, np.int32), padded(side, 2 * mb, np.int32),
+                     padded(other, 2 * mb, np.int32), padded(slot, mb, np.int32))
 
     @ti.kernel
     def _upload(self, inv_mass: ti.types.ndarray(), inv_inertia: ti.types.ndarray(), pos0: ti.types.ndarray(),
                 pairs: ti.types.ndarray(), attach_a: ti.types.ndarray(), attach_b: ti.types.ndarray(),
                 rest: ti.types.ndarray(), offset: ti.types.ndarray(), adj_bond: ti.types.ndarray(),
-                adj_side: ti.types.ndarray()):
+                adj_side: ti.types.ndarray(), adj_other: ti.types.ndarray(), bond_slot: ti.types.ndarray()):
         for i in range(self.n_elements):
             self.elem_inv_mass[i] = inv_mass[i]
             self.elem_inv_inertia[i] = inv_inertia[i]
@@ -153,6 +163,8 @@ class ModelFields:
             self.bond_ref_dir_a[m] = self.bond_attach_a[m]  # body-frame a -> b at rest (a scale of it)
             self.bond_ref_dir_b[m] = self.bond_attach_b[m]
             self.bond_ref_twist[m] = 0.0
+            self.bond_adj_slot[m] = ti.Vector([bond_slot[m, 0], bond_slot[m, 1]])
         for e in range(2 * self.bond_capacity):
             self.adj_bond[e] = adj_bond[e]
             self.adj_side[e] = adj_side[e]
+            self.adj_other[e] = adj_other[e]

@@ -28,6 +28,9 @@ NEIGHBOUR_CAPACITY = 48
 # shares two cells (twice as many buckets as elements)
 BUCKET_CAPACITY = 16
 BALL_LIST_CAPACITY = 2048
+# balls one element can touch at once: more than 4 balls within reach of one element is a pile of
+# balls, and the overflow is reported like any other
+ELEMENT_BALLS = 4
 
 
 def _next_pow2(n: int) -> int:
@@ -47,6 +50,8 @@ class NeighbourGrid:
         # one column past the capacity: the branch-free list fill writes every candidate somewhere
         self.nbr_count = ti.field(ti.i32, n)
         self.nbr_list = ti.field(ti.i32, (n, NEIGHBOUR_CAPACITY + 1))
+        self.elem_ball_count = ti.field(ti.i32, n)  # the balls (slots) within reach of each element
+        self.elem_ball = ti.field(ti.i32, (n, ELEMENT_BALLS + 1))
         self.ball_count = ti.field(ti.i32, n_balls)
         self.ball_list = ti.field(ti.i32, (n_balls, self.ball_capacity + 1))
         self.pos_at_build = ti.Vector.field(3, float, n)
@@ -84,13 +89,17 @@ class NeighbourGrid:
 
     @ti.func
     def moved(self, i, x, parity):
-        d = x - self.pos_at_build[i]
-        ti.atomic_max(self.drift2[parity], d.dot(d))
+        self._track(x - self.pos_at_build[i], parity)
 
     @ti.func
     def ball_moved(self, k, x, parity):
-        d = x - self.ball_pos_at_build[k]
-        ti.atomic_max(self.drift2[parity], d.dot(d))
+        self._track(x - self.ball_pos_at_build[k], parity)
+
+    @ti.func
+    def _track(self, d, parity):
+        d2 = d.dot(d)
+        if d2 > self.drift2[parity]:  # a read first: a float atomic max is a compare-and-swap loop
+            ti.atomic_max(self.drift2[parity], d2)
 
     @ti.func
     def rebuild_now(self, parity, skin):
@@ -137,6 +146,24 @@ class NeighbourGrid:
         _sort_row(self.nbr_list, i, 0, count)
         self.nbr_count[i] = count
         self.pos_at_build[i] = xi
+
+    @ti.func
+    def build_element_balls(self, i, xi, ball_pos, ball_radius, ball_active, launch_time, extra_reach):
+        """The balls in play (flying, or due: an empty slot's launch time is inf) within ball radius
+        + extra_reach of element i (the same pairs as the balls' own lists), so a step looks at
+        these few rather than at every slot."""
+        count = 0
+        for k in range(self.b):
+            d = ball_pos[k] - xi
+            reach = ball_radius[k] + extra_reach
+            in_play = ball_active[k] != 0 or launch_time[k] < ti.math.inf
+            if in_play and d.dot(d) < reach * reach:
+                self.elem_ball[i, ti.min(count, ELEMENT_BALLS)] = k
+                count += 1
+        if count > ELEMENT_BALLS:
+            ti.atomic_max(self.overflow[None], count - ELEMENT_BALLS)
+            count = ELEMENT_BALLS
+        self.elem_ball_count[i] = count
 
     @ti.func
     def build_ball_list(self, k, xk, reach, pos, cell_size):

@@ -35,17 +35,47 @@ def quat_rotate_inv(q, v):
     return v + q[0] * t + u.cross(t)
 
 
+def is_f64() -> bool:
+    """Whether the kernels compile in f64 (a compile-time fact: use inside ti.static)."""
+    return ti.lang.impl.get_runtime().default_fp == ti.f64
+
+
 @ti.func
 def quat_from_rotvec(w):
-    """exp map: the rotation by angle |w| about w / |w|."""
-    angle = w.norm()
+    """exp map: the rotation by angle |w| about w / |w|.
+
+    A step turns an element by far less than 0.3 rad: there the half-angle sine and cosine are
+    their Taylor series to f32 rounding (the next terms are below 1e-9), without a libm call (the
+    sine and cosine were a third of the time of the step's first loop); f64 keeps libm."""
+    a2 = w.dot(w)
+    series = False
+    if ti.static(not is_f64()):
+        series = a2 < 0.09
     q = ti.Vector([1.0, 0.0, 0.0, 0.0])
-    if angle > 1e-12:
+    if series:
+        c = 1.0 - a2 * (1.0 / 8.0 - a2 * (1.0 / 384.0 - a2 / 46080.0))           # cos(a / 2)
+        s = 0.5 - a2 * (1.0 / 48.0 - a2 * (1.0 / 3840.0 - a2 / 645120.0))        # sin(a / 2) / a
+        q = ti.Vector([c, w[0] * s, w[1] * s, w[2] * s])
+    elif a2 > 1e-24:
+        angle = ti.sqrt(a2)
         s = ti.sin(0.5 * angle) / angle
         q = ti.Vector([ti.cos(0.5 * angle), w[0] * s, w[1] * s, w[2] * s])
     else:  # second-order series keeps tiny rotations exact without dividing by ~0
-        q = ti.Vector([1.0 - angle * angle / 8.0, 0.5 * w[0], 0.5 * w[1], 0.5 * w[2]])
+        q = ti.Vector([1.0 - a2 / 8.0, 0.5 * w[0], 0.5 * w[1], 0.5 * w[2]])
     return q
+
+
+@ti.func
+def sin_f32(x):
+    """sin(x) for |x| <= pi / 2 to f32 rounding (odd Taylor series to x^13), no libm call; f64
+    keeps libm."""
+    out = 0.0
+    if ti.static(is_f64()):
+        out = ti.sin(x)
+    else:
+        z = x * x
+        out = x * (1.0 - z / 6.0 * (1.0 - z / 20.0 * (1.0 - z / 42.0 * (1.0 - z / 72.0 * (1.0 - z / 110.0 * (1.0 - z / 156.0))))))
+    return out
 
 
 @ti.func
@@ -72,7 +102,7 @@ def twist_angle(q, axis):
     if w < 0.0:  # q and -q are the same rotation; pick the one with angle in [-pi, pi]
         w, s = -w, -s
     out = 0.0
-    if ti.static(ti.lang.impl.get_runtime().default_fp == ti.f64):
+    if ti.static(is_f64()):
         out = 2.0 * ti.atan2(s, w)  # f64 references keep libm's accuracy
     elif w > 1e-30:  # w >= 0: the half angle is in [-pi/2, pi/2]
         out = 2.0 * atan_f32(s / w)

@@ -83,9 +83,10 @@ class Scratch:
         self.n_active_bonds = ti.field(ti.i32, ())
         self.bonds_broken_pending = ti.field(ti.i32, ())  # broken since the last compaction
         self.bond_compactions = ti.field(ti.i32, ())      # compactions so far (benchmarks and tests)
-        self.bond_force_a = ti.Vector.field(3, float, mb)  # force on the first end; the second gets minus it
-        self.bond_torque_a = ti.Vector.field(3, float, mb)
-        self.bond_torque_b = ti.Vector.field(3, float, mb)
+        # each bond end's force and torque, in the elements' adjacency order (ModelFields.bond_adj_slot):
+        # the bond loop writes them, each element sums its own contiguous run; zero for a broken bond
+        self.end_force = ti.Vector.field(3, float, 2 * mb)
+        self.end_torque = ti.Vector.field(3, float, 2 * mb)
         self.grid = NeighbourGrid(n, n_balls)
 
 
@@ -146,8 +147,11 @@ class Solver:
             self.grid.request_rebuild()
         if bonds:
             self._list_intact_bonds()
-        if wake:
-            for i in range(self.n):
+        for m in range(self.m):  # a broken bond's ends carry nothing (the loop never visits it again)
+            if bonds and m < self.model.params.n_bonds[None] and not self.state.bond_intact[m]:
+                self._end_loads(m, ti.Vector([0.0, 0.0, 0.0]), ti.Vector([0.0, 0.0, 0.0]), ti.Vector([0.0, 0.0, 0.0]))
+        for i in range(self.n):
+            if wake:
                 self.state.elem_awake[i] = 1
 
     def step(self, count: int = 1):
@@ -291,7 +295,9 @@ class Solver:
     def _kick(self, i, h_kick):
         md, s, c = self.model, self.state, self.control
         if self._is_awake(i):
-            drag = ti.exp(-c.drag_per_s[None] * h_kick)  # only while settling; 1 otherwise
+            drag = 1.0
+            if c.drag_per_s[None] != 0.0:  # only while settling
+                drag = ti.exp(-c.drag_per_s[None] * h_kick)
             f, tq = s.elem_force[i], s.elem_torque[i]
             if ti.static(self.damping_on):
                 # Cundall's non-viscous local damping of the forces the element's bonds and
@@ -439,12 +445,22 @@ class Solver:
                 s.bond_broken_time[m] = t_now
                 # what the spring held is released into its two elements (fine debris feed on it)
                 s.bond_break_energy[m] = 0.5 * k_b * gap.dot(gap) + 0.5 * k_t * twist * twist
+                zero = ti.Vector([0.0, 0.0, 0.0])
+                self._end_loads(m, zero, zero, zero)
             else:
                 fa = k_b * gap + P.eta_b[None] * gap_vel
                 t_twist = k_t * twist * axis
-                sc.bond_force_a[m] = fa
-                sc.bond_torque_a[m] = ra.cross(fa) + t_twist
-                sc.bond_torque_b[m] = rb.cross(-fa) - t_twist
+                self._end_loads(m, fa, ra.cross(fa) + t_twist, rb.cross(-fa) - t_twist)
+
+    @ti.func
+    def _end_loads(self, m, force_a, torque_a, torque_b):
+        """Bond m's force on its first end (the second gets minus it) and torques on both ends."""
+        slot = self.model.bond_adj_slot[m]
+        sc = self.scratch
+        sc.end_force[slot[0]] = force_a
+        sc.end_torque[slot[0]] = torque_a
+        sc.end_force[slot[1]] = -force_a
+        sc.end_torque[slot[1]] = torque_b
 
     @ti.func
     def _break_code(self, m, strain, dir_a, dir_b, twist, p):
@@ -469,15 +485,22 @@ class Solver:
         if i < self.n:
             if rebuild:
                 self.grid.build_list(i, s.elem_pos, P.list_reach[None])
+                self.grid.build_element_balls(i, s.elem_pos[i], s.ball_pos, s.ball_radius, s.ball_active,
+                                              self.control.ball_launch_time, P.elem_radius[None] + P.skin[None])
             if self._is_awake(i):
                 self._element_force(i, feed)
         else:
             k = i - self.n
-            if rebuild:  # waiting balls too: their lists are ready when they launch
+            if rebuild and self._ball_in_play(k):  # waiting balls too: their lists are ready when they launch
                 reach = s.ball_radius[k] + P.elem_radius[None] + P.skin[None]
                 self.grid.build_ball_list(k, s.ball_pos[k], reach, s.elem_pos, P.cell_size[None])
             if s.ball_active[k]:
                 self._ball_force(k)
+
+    @ti.func
+    def _ball_in_play(self, k):
+        """Flying, or due to launch (an empty slot's launch time is inf)."""
+        return self.state.ball_active[k] != 0 or self.control.ball_launch_time[k] < ti.math.inf
 
     @ti.func
     def _element_force(self, i, feed: ti.template()):
@@ -491,18 +514,12 @@ class Solver:
         force = c.gravity[None] / md.elem_inv_mass[i]
         torque = ti.Vector([0.0, 0.0, 0.0])
         e_contact = 0.0
-        for e in range(md.adj_offset[i], md.adj_offset[i + 1]):
-            m = md.adj_bond[e]
-            if s.bond_intact[m]:
-                if md.adj_side[e] == 0:
-                    force += sc.bond_force_a[m]
-                    torque += sc.bond_torque_a[m]
-                else:
-                    force -= sc.bond_force_a[m]
-                    torque += sc.bond_torque_b[m]
-                if ti.static(self.sleep_on):
-                    if moving:
-                        self._wake(md.bond_pairs[m][1 - md.adj_side[e]])
+        for e in range(md.adj_offset[i], md.adj_offset[i + 1]):  # broken bonds' ends are zero
+            force += sc.end_force[e]
+            torque += sc.end_torque[e]
+            if ti.static(self.sleep_on):
+                if moving and s.bond_intact[md.adj_bond[e]]:
+                    self._wake(md.adj_other[e])
         if s.elem_anchored[i]:  # a breakable zero-length gap spring to the element's initial point
             offset = xi - md.elem_anchor_point[i]
             limit = P.anchor_break[None] * c.elem_anchor_strength[i]
@@ -521,7 +538,8 @@ class Solver:
             torque += tc
             if ti.static(feed):  # each element of a pair takes half the contact spring's energy
                 e_contact += 0.5 * contact_energy(xi, r, s.elem_pos[j], r, k_c)
-        for k in range(self.b):
+        for slot in range(g.elem_ball_count[i]):
+            k = g.elem_ball[i, slot]
             if s.ball_active[k]:
                 fc, tc = sphere_contact(xi, vi, wi, r, s.ball_pos[k], s.ball_vel[k], s.ball_omega[k],
                                         s.ball_radius[k], k_c, eta_cn, eta_ct, mu)
