@@ -3,10 +3,10 @@ and velocity Verlet against symplectic Euler. Writes bench/results/work_precisio
 docs/img/work_precision.png, and prints a markdown table for BENCHMARKS.md.
 
     python bench/work_precision.py [--quick] [--seconds 0.35] [--elastic-seconds 0.5] [--seeds 3]
-                                   [--ref-divisor 8] [--out PATH.json]
+                                   [--ref-divisor 4] [--out PATH.json]
 
 Every setting (dt x precision x integrator) runs two scenes on arch cpu; each is compared with a
-reference run of the same scene: f64, velocity Verlet, dt = 2.5e-5 s / ref-divisor.
+reference run of the same scene: f64, velocity Verlet, dt = the default (automatic) step / ref-divisor.
 
 elastic   tests/scenes/tiny_wall.toml (120 elements) hit by a slow 2 m/s ball, with breaking off
           (break thresholds 1e9) and every dashpot at 0, so the total energy is conserved. Errors:
@@ -24,15 +24,15 @@ fracture  scenes/default.toml (the paper's 2048-element wall), shortened to --se
           measure when its difference from the seed-1 reference is no larger than the largest
           difference between the seed-1 reference and another seed's reference.
 
-Time steps swept: 12.5 us, 25 us (the default) and 1.0 / 1.3 / 1.6 x the default wall's stability
-bound (above it the engine needs sim.allow_unstable_dt; the measured stable limit is ~1.7 x the
-bound, see BENCHMARKS.md). Wall time is stepping only (`Simulation.wall_time_s`: no build, no
-settling), with the first frame of an unsettled scene (JIT compilation) replaced by the median frame.
-A run that blows up (Simulation.check_health, every frame) is kept in the table as diverged.
+Time steps swept: 0.5, 1.0 (the automatic default) and 1.25 x the fracture wall's stability
+bound (above it the engine needs sim.allow_unstable_dt; the largest stable step measured is
+1.2-1.4x the bound, see BENCHMARKS.md). Wall time is stepping only (`Simulation.wall_time_s`: no
+build, no settling), with the first frame of an unsettled scene (JIT compilation) replaced by the
+median frame. A run that blows up (Simulation.check_health, every frame) is kept in the table as
+diverged.
 
-The full run is estimated at 35-50 minutes on the 2-core development machine (it prints its own
-estimate first): 20 settings x 2 scenes plus 4 reference runs, and the three f64 references at
-dt / 8 on the 2048-element wall are over half of the stepping. --quick (a 330-element wall, 2
+The full run prints its own estimate first: 12 settings x 2 scenes plus 4 reference runs, the
+three f64 references at dt / 4 on the 2048-element wall being most of the stepping. --quick (a 330-element wall, 2
 settings, about 35 s) only checks that the script works; it writes to a temporary folder unless
 --out is given. The settling time of each run is in the JSON (settle_wall_s), not in the plot.
 """
@@ -58,8 +58,10 @@ ELASTIC_SCENE = ROOT / "tests" / "scenes" / "tiny_wall.toml"
 FRACTURE_SCENE = ROOT / "scenes" / "default.toml"
 PLOT = ROOT / "docs" / "img" / "work_precision.png"
 
-DEFAULT_DT_S = 2.5e-5           # the scene default: the "current default" setting is verlet, f32, this dt
-BOUND_FACTORS = (1.0, 1.3, 1.6)  # x the fracture wall's stable_dt_estimate (the measured limit is ~1.7 x)
+# x the fracture wall's stable_dt_estimate: 1.0 is the automatic default (sim.dt_s = 0), 1.25 needs
+# sim.allow_unstable_dt (the largest stable step measured is 1.2-1.4 x the bound, see BENCHMARKS.md)
+BOUND_FACTORS = (0.5, 1.0, 1.25)
+DEFAULT_FACTOR = 1.0
 POSITION_TOLERANCE_R = 0.01      # the recommendation's elastic threshold: 1 % of an element radius
 
 ELASTIC_OVERRIDES = [
@@ -179,9 +181,9 @@ def frame_dt(dt_s: float, frame_rate_hz: float) -> tuple:
 
 def make_settings(bound_s: float, frame_rate_hz: float, quick: bool) -> list:
     if quick:  # each code path once: the default, and Euler above the bound (the references run f64)
-        combos = [(DEFAULT_DT_S, "f32", "verlet"), (1.5 * bound_s, "f32", "euler")]
+        combos = [(DEFAULT_FACTOR * bound_s, "f32", "verlet"), (BOUND_FACTORS[-1] * bound_s, "f32", "euler")]
     else:
-        dts = sorted({0.5 * DEFAULT_DT_S, DEFAULT_DT_S, *(f * bound_s for f in BOUND_FACTORS)})
+        dts = [f * bound_s for f in BOUND_FACTORS]
         combos = [(dt, p, i) for i in ("verlet", "euler") for p in ("f32", "f64") for dt in dts]
     out = []
     for dt, precision, integrator in combos:
@@ -190,8 +192,10 @@ def make_settings(bound_s: float, frame_rate_hz: float, quick: bool) -> list:
     return out
 
 
-def is_default(s: Setting, frame_rate_hz: float) -> bool:
-    return (s.integrator, s.precision) == ("verlet", "f32") and s.steps_per_frame == frame_dt(DEFAULT_DT_S, frame_rate_hz)[0]
+def is_default(s: Setting, frame_rate_hz: float, bound_s: float) -> bool:
+    """The engine's defaults: velocity Verlet, f32, the automatic step (the bound, rounded down)."""
+    default_spf = frame_dt(DEFAULT_FACTOR * bound_s, frame_rate_hz)[0]
+    return (s.integrator, s.precision) == ("verlet", "f32") and s.steps_per_frame == default_spf
 
 
 def stepping_time(frame_times, compiled_in_first_frame: bool) -> float:
@@ -366,7 +370,7 @@ def plot(rows, spread, path: Path, title: str):
             ax.plot(t[order], shown[order], "o", mfc="none", mec="k", ms=11, mew=1.3, label="Pareto front")
         for i, r in enumerate(rows):
             if r["default"] and np.isfinite(e[i]):
-                ax.plot(t[i], shown[i], "*", color="gold", mec="k", ms=16, zorder=5, label="default (verlet f32 25 us)")
+                ax.plot(t[i], shown[i], "*", color="gold", mec="k", ms=16, zorder=5, label="default (verlet f32, automatic dt)")
         if m == "rms_position_error_r":
             ax.axhline(POSITION_TOLERANCE_R, color="grey", ls=":", lw=1, label="1 % of a radius")
         if m in spread and np.isfinite(spread[m]) and spread[m] > 0:
@@ -403,7 +407,7 @@ def parse_args(argv=None):
     ap.add_argument("--seeds", type=int, default=None,
                     help="packing seeds of the fracture reference, for the noise yardstick (default 3; 2 with --quick; at least 2)")
     ap.add_argument("--ref-divisor", type=int, default=None,
-                    help="the reference's dt is 2.5e-5 s / this (default 8; 2 with --quick)")
+                    help="the reference's dt is the default (automatic) step / this (default 4; 2 with --quick)")
     ap.add_argument("--out", type=Path, default=None,
                     help="JSON results path; the plot goes beside it as <stem>.png (default "
                          "bench/results/work_precision.json and docs/img/work_precision.png)")
@@ -412,7 +416,7 @@ def parse_args(argv=None):
     args.seconds = args.seconds if args.seconds is not None else (0.12 if q else 0.35)
     args.elastic_seconds = args.elastic_seconds if args.elastic_seconds is not None else (0.1 if q else 0.5)
     args.seeds = args.seeds if args.seeds is not None else (2 if q else 3)
-    args.ref_divisor = args.ref_divisor if args.ref_divisor is not None else (2 if q else 8)
+    args.ref_divisor = args.ref_divisor if args.ref_divisor is not None else (2 if q else 4)
     if args.seeds < 2:
         ap.error("--seeds must be at least 2 (the seed spread needs two references)")
     if min(args.seconds, args.elastic_seconds) <= 0 or args.ref_divisor < 1:
@@ -432,7 +436,7 @@ def main(argv=None):
     assert load_scene(ELASTIC_SCENE).sim.frame_rate_hz == fps, "both scenes must share a frame rate"
     bound = build_model(base, with_cells=False).stable_dt_estimate()  # the packing of seed 1
     settings = make_settings(bound, fps, args.quick)
-    ref_spf, ref_dt = frame_dt(DEFAULT_DT_S / args.ref_divisor, fps)
+    ref_spf, ref_dt = frame_dt(DEFAULT_FACTOR * bound / args.ref_divisor, fps)
     reference = Setting(ref_dt, ref_spf, "f64", "verlet")
 
     # One Taichi precision per process at a time (switching re-initialises Taichi and invalidates every
@@ -486,7 +490,7 @@ def main(argv=None):
                 errors[m] = fracture_distance(m, fr, frefs[0])
         rows.append({"setting": s.label, "dt_s": s.dt_s, "steps_per_frame": s.steps_per_frame,
                      "precision": s.precision, "integrator": s.integrator, "dt_over_bound": s.dt_s / bound,
-                     "default": is_default(s, fps), "errors": errors,
+                     "default": is_default(s, fps, bound), "errors": errors,
                      "within_noise": {m: within_noise(np.nan if errors[m] is None else errors[m], spread[m])
                                       for m in FRACTURE_MEASURES},
                      "elastic": _json_run(el),
@@ -539,7 +543,7 @@ def main(argv=None):
     data = {
         "machine": machine(), "arch": "cpu", "quick": args.quick,
         "config": {"seconds": args.seconds, "elastic_seconds": args.elastic_seconds, "seeds": args.seeds,
-                   "ref_divisor": args.ref_divisor, "frame_rate_hz": fps, "default_dt_s": DEFAULT_DT_S,
+                   "ref_divisor": args.ref_divisor, "frame_rate_hz": fps, "default_dt_s": frame_dt(DEFAULT_FACTOR * bound, fps)[1],
                    "fracture_bound_s": bound, "bound_factors": BOUND_FACTORS,
                    "elastic_bound_s": eref["stable_dt_estimate_s"],
                    "position_tolerance_r": POSITION_TOLERANCE_R,

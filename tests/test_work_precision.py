@@ -80,13 +80,14 @@ def test_stepping_time_replaces_a_compiling_first_frame_by_the_median():
 
 
 def test_the_sweep_holds_the_default_once_and_every_combination():
-    full = wp.make_settings(2.88e-5, 60.0, quick=False)
-    assert len(full) == 5 * 2 * 2
-    assert sum(wp.is_default(s, 60.0) for s in full) == 1
-    assert sorted({s.steps_per_frame for s in full}, reverse=True) == [1334, 667, 579, 446, 362]
+    bound = 3.43e-5
+    full = wp.make_settings(bound, 60.0, quick=False)
+    assert len(full) == 3 * 2 * 2
+    assert sum(wp.is_default(s, 60.0, bound) for s in full) == 1
+    assert sorted({s.steps_per_frame for s in full}, reverse=True) == [972, 486, 389]
     assert {(s.integrator, s.precision) for s in full} == {(i, p) for i in ("verlet", "euler") for p in ("f32", "f64")}
-    quick = wp.make_settings(2.88e-5, 60.0, quick=True)
-    assert len(quick) == 2 and wp.is_default(quick[0], 60.0) and quick[1].integrator == "euler"
+    quick = wp.make_settings(bound, 60.0, quick=True)
+    assert len(quick) == 2 and wp.is_default(quick[0], 60.0, bound) and quick[1].integrator == "euler"
 
 
 def test_markdown_table_has_one_cell_per_column():

@@ -23,8 +23,8 @@ class Control:
         self.bond_level = ti.field(ti.i32, bond_capacity)     # h_i of the grouping
         self.elem_anchor_strength = ti.field(float, n_elements)  # p of each anchor
         self.ball_launch_time = ti.field(float, n_balls)  # s; inf: never (an empty slot)
+        self.debris_feed = ti.field(ti.i32, ())  # 1: the step records contact energies (fine debris)
         self.bond_capacity = bond_capacity
-        self.debris_feed_on = False  # compile-time choice of the step kernel: record contact energies
         self.shots_used = 0          # ball slots used (the scene's shots, then fired balls)
 
     def reset(self, scene):
@@ -33,6 +33,16 @@ class Control:
         self._reset(*g, shot_arrays(scene)["launch_time"].astype(np_float()))
         self.shots_used = len(scene.shots)
         self.debris_feed_on = False  # the simulation turns it on with its debris (never while settling)
+
+    @property
+    def debris_feed_on(self) -> bool:
+        """Whether the step records collision energies for fine debris: a run-time switch (as a
+        compile-time one it cost a second step kernel, ~1 s, in every run with debris)."""
+        return bool(self.debris_feed[None])
+
+    @debris_feed_on.setter
+    def debris_feed_on(self, on: bool):
+        self.debris_feed[None] = int(bool(on))
 
     @ti.kernel
     def _reset(self, gx: float, gy: float, gz: float, launch_time: ti.types.ndarray()):

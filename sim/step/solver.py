@@ -20,7 +20,7 @@ scattered with atomics), which keeps results bit-for-bit deterministic on a give
 The kernels read the model (`ModelFields`, its constants in `params`), the `State` and the
 `Control`, and own their `Scratch`. Only the structure is compiled in: field sizes, the
 integrator, the serial or parallel loop, and four switches that remove code when off (sleeping,
-the floor, local damping, bond compaction; and the debris feed, a template argument). Material,
+the floor, local damping, bond compaction). Material,
 floor, sleep and time-step values are run-time fields, so one compiled Solver serves every
 simulation of the same structure (`sim.step.workspace`).
 """
@@ -156,16 +156,15 @@ class Solver:
 
     def step(self, count: int = 1):
         """`count` steps; the kernels are queued without reading anything back."""
-        feed = self.control.debris_feed_on
         if self.serial:  # one kernel for both calls: each compiled kernel costs seconds
             if not self.forces_valid:
-                self._steps_serial(1, 0, feed)  # forces only, so the first kick has them
-            self._steps_serial(count, 1, feed)
+                self._steps_serial(1, 0)  # forces only, so the first kick has them
+            self._steps_serial(count, 1)
         else:
             if not self.forces_valid:
-                self._step_kernel(0, 0, 0, feed)
+                self._step_kernel(0, 0, 0)
             for k in range(count):
-                self._step_kernel(k, 1, int(k > 0), feed)
+                self._step_kernel(k, 1, int(k > 0))
             self._finish(count, 1)
         self.forces_valid = True
         self.state.steps += count
@@ -203,11 +202,10 @@ class Solver:
 
     # ------------------------------------------------------------------ kernels
     @ti.kernel
-    def _step_kernel(self, k: ti.i32, advance: ti.i32, close: ti.i32, feed: ti.template()):
+    def _step_kernel(self, k: ti.i32, advance: ti.i32, close: ti.i32):
         # k: the step's place in this call; advance = 0 only evaluates forces (one kernel serves
-        # both, so it is compiled once); close: the step before it is still to be closed. feed
-        # (compile time): record collision energies for fine debris; without debris the kernel
-        # has none of that code. Nothing but the three loops at the top level, the arguments read
+        # both, so it is compiled once); close: the step before it is still to be closed.
+        # Nothing but the three loops at the top level, the arguments read
         # inside them: any statement there (even an argument passed to a function) is a serial
         # task, a launch of its own on a GPU
         for i in range(self.n_bodies_loop):
@@ -215,10 +213,10 @@ class Solver:
         for i in range(self.n_bonds_loop):
             self._bonds(i, k, advance)
         for i in range(self.n + self.b):
-            self._gather(i, k, advance, feed)
+            self._gather(i, k, advance)
 
     @ti.kernel
-    def _steps_serial(self, count: ti.i32, advance: ti.i32, feed: ti.template()):
+    def _steps_serial(self, count: ti.i32, advance: ti.i32):
         # the same steps, their loops nested in a serial loop: one launch, one core, no thread-pool
         # round trip per loop (which at a few thousand elements costs more than the loop's work)
         ti.loop_config(serialize=True)
@@ -229,7 +227,7 @@ class Solver:
             for i in range(self.n_bonds_loop):
                 self._bonds(i, k, advance)
             for i in range(self.n + self.b):
-                self._gather(i, k, advance, feed)
+                self._gather(i, k, advance)
         self._close(count, advance)
 
     @ti.kernel
@@ -345,7 +343,8 @@ class Solver:
             s.ball_pos[k] += (t_now - c.ball_launch_time[k]) * s.ball_vel[k]
             s.ball_force[k] = ti.Vector([0.0, 0.0, 0.0])
             s.ball_torque[k] = ti.Vector([0.0, 0.0, 0.0])
-        self.grid.ball_moved(k, s.ball_pos[k], parity)
+        if self._ball_in_play(k):  # the others have no list to keep valid
+            self.grid.ball_moved(k, s.ball_pos[k], parity)
 
     @ti.func
     def _is_awake(self, i):
@@ -479,7 +478,7 @@ class Solver:
 
     # ------------------------------------------------------------------ loop 3: gather
     @ti.func
-    def _gather(self, i, k_step, advance, feed: ti.template()):
+    def _gather(self, i, k_step, advance):
         P, s = self.model.params, self.state
         rebuild = self._rebuild_now(k_step, advance)
         if i < self.n:
@@ -488,7 +487,7 @@ class Solver:
                 self.grid.build_element_balls(i, s.elem_pos[i], s.ball_pos, s.ball_radius, s.ball_active,
                                               self.control.ball_launch_time, P.elem_radius[None] + P.skin[None])
             if self._is_awake(i):
-                self._element_force(i, feed)
+                self._element_force(i)
         else:
             k = i - self.n
             if rebuild and self._ball_in_play(k):  # waiting balls too: their lists are ready when they launch
@@ -503,7 +502,7 @@ class Solver:
         return self.state.ball_active[k] != 0 or self.control.ball_launch_time[k] < ti.math.inf
 
     @ti.func
-    def _element_force(self, i, feed: ti.template()):
+    def _element_force(self, i):
         """Gather bond forces, anchor, contacts with elements, balls and the floor on element i; a
         moving element wakes the sleeping elements it is bonded to or touches."""
         md, P, s, c, sc = self.model, self.model.params, self.state, self.control, self.scratch
@@ -511,6 +510,7 @@ class Solver:
         k_c, eta_cn, eta_ct, mu = P.k_c[None], P.eta_cn[None], P.eta_ct[None], P.mu[None]
         xi, vi, wi = s.elem_pos[i], s.elem_vel[i], s.elem_omega[i]
         moving = vi.norm() >= P.sleep_speed[None]
+        feed = c.debris_feed[None]  # record collision energies for fine debris
         force = c.gravity[None] / md.elem_inv_mass[i]
         torque = ti.Vector([0.0, 0.0, 0.0])
         e_contact = 0.0
@@ -536,7 +536,7 @@ class Solver:
             fc, tc = sphere_contact(xi, vi, wi, r, s.elem_pos[j], s.elem_vel[j], s.elem_omega[j], r, k_c, eta_cn, eta_ct, mu)
             force += fc
             torque += tc
-            if ti.static(feed):  # each element of a pair takes half the contact spring's energy
+            if feed:  # each element of a pair takes half the contact spring's energy
                 e_contact += 0.5 * contact_energy(xi, r, s.elem_pos[j], r, k_c)
         for slot in range(g.elem_ball_count[i]):
             k = g.elem_ball[i, slot]
@@ -545,17 +545,17 @@ class Solver:
                                         s.ball_radius[k], k_c, eta_cn, eta_ct, mu)
                 force += fc
                 torque += tc
-                if ti.static(feed):  # a ball is one rigid body: the element takes all of it
+                if feed:  # a ball is one rigid body: the element takes all of it
                     e_contact += contact_energy(xi, r, s.ball_pos[k], s.ball_radius[k], k_c)
         if ti.static(self.floor_on):
             fc, tc = floor_contact(xi, vi, wi, r, P.floor_y[None], P.k_f[None], P.eta_fn[None], P.eta_ft[None],
                                    P.mu_f[None])
             force += fc
             torque += tc
-            if ti.static(feed):
+            if feed:
                 dip = ti.max(0.0, r - (xi[1] - P.floor_y[None]))
                 e_contact += 0.5 * P.k_f[None] * dip * dip
-        if ti.static(feed):
+        if feed:
             s.elem_contact_peak[i] = ti.max(s.elem_contact_peak[i], e_contact)
         s.elem_force[i] = force
         s.elem_torque[i] = torque
