@@ -93,7 +93,15 @@ def render_throughput(data: dict) -> str:
     rows = [[f"{r['elements']:,}", f"{r['bonds']:,}", f"{1e3 * r['step_s']:.2f} ms",
              f"{r['element_steps_per_s']:,.0f}", f"{r['real_time_factor']:.4f}", f"{r['build_s']:.1f} s"]
             for r in data["walls"]]
-    return table(["elements", "bonds", "per step", "element-steps / s", "x real time", "build"], rows)
+    out = table(["elements", "bonds", "per step", "element-steps / s", "x real time", "build"], rows)
+    peer = data.get("lammps_peer")
+    if peer:  # bench/peer.py, side by side
+        prow = [[r["code"], f"{r['steps']:,}", f"{r['stepping_s']:.2f} s", f"{r['particle_steps_per_s']:.3g}",
+                 "-" if r.get("x_lammps") is None else f"{r['x_lammps']:.2f}"] for r in peer["rows"]]
+        out += ("\n\nThe LAMMPS peer scene (2048 spheres + the ball, 6341 bonds, dt = 5e-6 s), best of "
+                f"{peer['repeats']} each, side by side:\n\n"
+                + table(["code", "steps", "stepping", "particle-steps / s", "x LAMMPS"], prow))
+    return out
 
 
 def render_skipping(data: dict) -> str:

@@ -3,10 +3,14 @@ without offscreen rendering, and what one Taichi kernel launch costs from Python
 bench/results/throughput.json and docs/img/throughput.png.
 
     python bench/throughput.py [--sizes 2048,8192,32768,131072] [--steps 200] [--no-render]
+                               [--peer] [--peer-steps 20000]
 
 Walls keep the paper's element radius (0.017 m) and depth (0.08 m) and grow in width and height;
 they are built without Voronoi cells and without settling (settling is a fixed 0.05 s at the
 start, not part of the stepping rate), each hit by one ball so contacts are live.
+
+--peer adds the LAMMPS peer scene's row (bench/peer.py): the engine and LAMMPS BPM with 2 MPI
+ranks on the same 2048 centres, bonds and dt = 5e-6 s, run side by side, best of 2 each.
 """
 from __future__ import annotations
 
@@ -97,6 +101,8 @@ def main(argv=None):
     ap.add_argument("--sizes", default="2048,8192,32768,131072", help="comma-separated element counts")
     ap.add_argument("--steps", type=int, default=200, help="timed steps per size")
     ap.add_argument("--no-render", action="store_true", help="skip the offscreen-render frame rate")
+    ap.add_argument("--peer", action="store_true", help="add the LAMMPS peer scene, side by side with LAMMPS (bench/peer.py)")
+    ap.add_argument("--peer-steps", type=int, default=20000, help="steps of the peer runs")
     args = ap.parse_args(argv)
     rows = []
     for n in [int(s) for s in args.sizes.split(",")]:
@@ -115,6 +121,9 @@ def main(argv=None):
     print(f"one near-empty kernel launch: {1e6 * overhead:.1f} us", flush=True)
     out = {"machine": machine(), "arch": "cpu",
            "walls": rows, "kernel_launch_s": overhead}
+    if args.peer:
+        from bench.peer import side_by_side
+        out["lammps_peer"] = side_by_side(args.peer_steps)
     if not args.no_render:
         out["default_scene_frames"] = render_rate()
         print(f"default scene: {out['default_scene_frames']}", flush=True)

@@ -162,15 +162,17 @@ class Setting:
     steps_per_frame: int
     precision: str
     integrator: str
+    inertia_scale: float = 1.0  # material.rotational_inertia_scale
 
     @property
     def label(self) -> str:
-        return f"{self.integrator} {self.precision} dt {1e6 * self.dt_s:.3g} us"
+        inertia = f" inertia x{self.inertia_scale:g}" if self.inertia_scale != 1.0 else ""
+        return f"{self.integrator} {self.precision}{inertia} dt {1e6 * self.dt_s:.3g} us"
 
     def overrides(self, seed: int = 1) -> list:
         # allow_unstable_dt only matters above the bound; below it the flag changes nothing
         return [f"sim.dt_s={self.dt_s!r}", f'sim.integrator="{self.integrator}"', "sim.allow_unstable_dt=true",
-                f"sim.seed={seed}"]
+                f"sim.seed={seed}", f"material.rotational_inertia_scale={self.inertia_scale!r}"]
 
 
 def frame_dt(dt_s: float, frame_rate_hz: float) -> tuple:
@@ -179,7 +181,12 @@ def frame_dt(dt_s: float, frame_rate_hz: float) -> tuple:
     return spf, 1.0 / (frame_rate_hz * spf)
 
 
-def make_settings(bound_s: float, frame_rate_hz: float, quick: bool) -> list:
+INERTIA_SCALE = 2.0  # the rotational-inertia variant: at its own automatic step
+
+
+def make_settings(bound_s: float, frame_rate_hz: float, quick: bool, scaled_bound_s: float | None = None) -> list:
+    """The sweep; with scaled_bound_s (the wall's bound at INERTIA_SCALE) also Verlet f32 with
+    scaled rotational inertia at that bound."""
     if quick:  # each code path once: the default, and Euler above the bound (the references run f64)
         combos = [(DEFAULT_FACTOR * bound_s, "f32", "verlet"), (BOUND_FACTORS[-1] * bound_s, "f32", "euler")]
     else:
@@ -189,13 +196,16 @@ def make_settings(bound_s: float, frame_rate_hz: float, quick: bool) -> list:
     for dt, precision, integrator in combos:
         spf, used = frame_dt(dt, frame_rate_hz)
         out.append(Setting(used, spf, precision, integrator))
+    if scaled_bound_s is not None and not quick:
+        spf, used = frame_dt(DEFAULT_FACTOR * scaled_bound_s, frame_rate_hz)
+        out.append(Setting(used, spf, "f32", "verlet", INERTIA_SCALE))
     return out
 
 
 def is_default(s: Setting, frame_rate_hz: float, bound_s: float) -> bool:
     """The engine's defaults: velocity Verlet, f32, the automatic step (the bound, rounded down)."""
     default_spf = frame_dt(DEFAULT_FACTOR * bound_s, frame_rate_hz)[0]
-    return (s.integrator, s.precision) == ("verlet", "f32") and s.steps_per_frame == default_spf
+    return (s.integrator, s.precision, s.inertia_scale) == ("verlet", "f32", 1.0) and s.steps_per_frame == default_spf
 
 
 def stepping_time(frame_times, compiled_in_first_frame: bool) -> float:
@@ -359,7 +369,7 @@ def plot(rows, spread, path: Path, title: str):
         shown = np.where(e > 0, e, floor)
         for (integ, prec), colour in colours.items():
             idx = [i for i, r in enumerate(rows) if (r["integrator"], r["precision"]) == (integ, prec)
-                   and np.isfinite(e[i])]
+                   and r.get("inertia_scale", 1.0) == 1.0 and np.isfinite(e[i])]
             idx.sort(key=lambda i: t[i])
             if idx:
                 ax.plot(t[idx], shown[idx], "o-", color=colour, ms=5, lw=1, label=f"{integ} {prec}")
@@ -371,6 +381,8 @@ def plot(rows, spread, path: Path, title: str):
         for i, r in enumerate(rows):
             if r["default"] and np.isfinite(e[i]):
                 ax.plot(t[i], shown[i], "*", color="gold", mec="k", ms=16, zorder=5, label="default (verlet f32, automatic dt)")
+            if r.get("inertia_scale", 1.0) != 1.0 and np.isfinite(e[i]):
+                ax.plot(t[i], shown[i], "D", color="tab:green", mec="k", ms=8, zorder=5, label=f"verlet f32 inertia x{r['inertia_scale']:g}")
         if m == "rms_position_error_r":
             ax.axhline(POSITION_TOLERANCE_R, color="grey", ls=":", lw=1, label="1 % of a radius")
         if m in spread and np.isfinite(spread[m]) and spread[m] > 0:
@@ -435,7 +447,9 @@ def main(argv=None):
     fps = base.sim.frame_rate_hz
     assert load_scene(ELASTIC_SCENE).sim.frame_rate_hz == fps, "both scenes must share a frame rate"
     bound = build_model(base, with_cells=False).stable_dt_estimate()  # the packing of seed 1
-    settings = make_settings(bound, fps, args.quick)
+    scaled = build_model(load_scene(FRACTURE_SCENE, FRACTURE_OVERRIDES + extra + [
+        f"material.rotational_inertia_scale={INERTIA_SCALE}"]), with_cells=False).stable_dt_estimate()
+    settings = make_settings(bound, fps, args.quick, scaled)
     ref_spf, ref_dt = frame_dt(DEFAULT_FACTOR * bound / args.ref_divisor, fps)
     reference = Setting(ref_dt, ref_spf, "f64", "verlet")
 
@@ -489,7 +503,8 @@ def main(argv=None):
             for m in FRACTURE_MEASURES:
                 errors[m] = fracture_distance(m, fr, frefs[0])
         rows.append({"setting": s.label, "dt_s": s.dt_s, "steps_per_frame": s.steps_per_frame,
-                     "precision": s.precision, "integrator": s.integrator, "dt_over_bound": s.dt_s / bound,
+                     "precision": s.precision, "integrator": s.integrator, "inertia_scale": s.inertia_scale,
+                     "dt_over_bound": s.dt_s / bound,
                      "default": is_default(s, fps, bound), "errors": errors,
                      "within_noise": {m: within_noise(np.nan if errors[m] is None else errors[m], spread[m])
                                       for m in FRACTURE_MEASURES},

@@ -105,7 +105,10 @@ def test_click_fires_a_ball_that_breaks_the_wall_while_recording(app):
 
 
 def test_escape_quits_cleanly(app):
+    before = app.status()["last_recording"]
+    app.key("v")  # a recording under way: quitting must still close it into a file
+    app.wait_for(lambda s: s["recording"])
     app.xdo("key", "Escape")
     assert app.proc.wait(timeout=60) == 0
     s = app.status()
-    assert s["last_recording"] is not None
+    assert s["last_recording"] is not None and s["last_recording"] != before and not s["recording"]

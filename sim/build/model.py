@@ -120,7 +120,7 @@ def build_model(scene: Scene, with_cells: bool = True, progress=None) -> Model:
         info.update(packing_iterations=packing.iterations, elements_removed=packing.removed)
     model = Model(
         scene=scene, elem_pos0=pos, elem_vel0=vel, elem_omega0=omega, elem_radius=r, elem_mass=mass,
-        elem_inertia=sphere_inertia(mass, r), bond_pairs=pairs, bond_rest_length=rest_length, bond_attach=attach,
+        elem_inertia=sphere_inertia(mass, r) * scene.material.rotational_inertia_scale, bond_pairs=pairs, bond_rest_length=rest_length, bond_attach=attach,
         bond_strength=np.asarray(scene.bonds.strength, dtype=np.float64) if scene.bonds.strength else np.ones(len(pairs)), bond_level=np.zeros(len(pairs), dtype=np.int32),
         adjacency=bond_adjacency(pairs, len(pos)), anchor_elem=anchors, box_lo=box_lo, box_hi=box_hi, cells=cells,
         packing=packing, info=info,

@@ -80,6 +80,7 @@ class MaterialSpec:
     bond_break_strain: float = param(0.01, "", "a bond breaks when its strain (length - rest length) / rest length has changed by more than this x p_i since t = 0 (the settled wall, see wall.settle_s)", lo=0.0, lo_open=True)
     bond_break_bend_rad: float = param(0.06, "rad", "a bond breaks when its bend angle (between its direction at t = 0 and now, in either element's body frame) exceeds this x p_i", lo=0.0, lo_open=True)
     local_damping: float = param(0.0, "", "Cundall's non-viscous local damping (as YADE's NewtonIntegrator damping): each component of the force an element's bonds and contacts exert on it (not its weight: free fall stays exact) is reduced by this x its magnitude against the element's motion, so every mode, down to a slow sway of a thin standing shape, loses the same fraction of its energy per cycle (bond dashpots barely touch modes far below a bond's own frequency); 0: none, energy is conserved", lo=0.0, hi=0.9)
+    rotational_inertia_scale: float = param(1.0, "", "every element's moment of inertia is this x a solid sphere's 2/5 m r^2. The spin modes of the bonded network are its highest (they bound the time step), so 2 makes the automatic step ~1.25x longer; it also makes the elements spin slower than solid spheres would: 1 (the default) is the physical value, bench/work_precision.py measures what 2 changes", lo=1.0, hi=100.0)
     bond_break_twist_rad: float = param(0.08, "rad", "a bond breaks when its twist angle about the bond axis has changed by more than this x p_i since t = 0", lo=0.0, lo_open=True)
 
 

@@ -360,8 +360,9 @@ class Solver:
         read: the outcome cannot depend on the loops' thread order)."""
         P, s, c = self.model.params, self.state, self.control
         if s.elem_awake[i]:
-            still = P.sleep_speed[None]
-            slow = s.elem_vel[i].norm() < still and s.elem_omega[i].norm() * P.elem_radius[None] < still
+            still2 = P.sleep_speed[None] ** 2  # squared: no square roots
+            v, w = s.elem_vel[i], s.elem_omega[i]
+            slow = v.dot(v) < still2 and w.dot(w) * P.elem_radius[None] ** 2 < still2
             if c.sleep_enabled[None] and slow and s.elem_wake[i] == 0:
                 s.elem_still_steps[i] += 1
                 if s.elem_still_steps[i] >= P.sleep_steps[None]:
@@ -509,7 +510,7 @@ class Solver:
         r = P.elem_radius[None]
         k_c, eta_cn, eta_ct, mu = P.k_c[None], P.eta_cn[None], P.eta_ct[None], P.mu[None]
         xi, vi, wi = s.elem_pos[i], s.elem_vel[i], s.elem_omega[i]
-        moving = vi.norm() >= P.sleep_speed[None]
+        moving = vi.dot(vi) >= P.sleep_speed[None] ** 2
         feed = c.debris_feed[None]  # record collision energies for fine debris
         force = c.gravity[None] / md.elem_inv_mass[i]
         torque = ti.Vector([0.0, 0.0, 0.0])
@@ -517,7 +518,7 @@ class Solver:
         for e in range(md.adj_offset[i], md.adj_offset[i + 1]):  # broken bonds' ends are zero
             force += sc.end_force[e]
             torque += sc.end_torque[e]
-            if ti.static(self.sleep_on):
+            if ti.static(self.sleep_on):  # awake ones too: a moving neighbour keeps an element from sleeping
                 if moving and s.bond_intact[md.adj_bond[e]]:
                     self._wake(md.adj_other[e])
         if s.elem_anchored[i]:  # a breakable zero-length gap spring to the element's initial point
@@ -531,8 +532,10 @@ class Solver:
         for slot in range(g.nbr_count[i]):
             j = g.nbr_list[i, slot]
             if ti.static(self.sleep_on):
-                if moving and (s.elem_pos[j] - xi).norm() < 2.0 * r:
-                    self._wake(j)
+                if moving:
+                    dj = s.elem_pos[j] - xi
+                    if dj.dot(dj) < 4.0 * r * r:  # touching (squared: no square root)
+                        self._wake(j)
             fc, tc = sphere_contact(xi, vi, wi, r, s.elem_pos[j], s.elem_vel[j], s.elem_omega[j], r, k_c, eta_cn, eta_ct, mu)
             force += fc
             torque += tc
