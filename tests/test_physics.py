@@ -257,8 +257,9 @@ def test_ball_rests_on_the_floor_at_static_equilibrium(arch):
     from sim import Scene, Shot, SimSpec, ElementsSpec
     shot = Shot(time_s=0.0, position_m=(0.0, 0.1, 0.0), velocity_m_s=(0.0, 0.0, 0.0), radius_m=0.1)
     scene = Scene(elements=ElementsSpec(positions_m=((5.0, 0.5, 0.0),)), shots=[shot],
-                  sim=SimSpec(dt_s=1e-4, frame_rate_hz=10.0, max_balls=1))
-    scene.floor.damping_normal_n_s_m = 2000.0  # settle quickly
+                  sim=SimSpec(dt_s=4e-5, frame_rate_hz=10.0, max_balls=1))
+    # settle quickly; the step bound counts this dashpot on the light element too (c dt / m < 2)
+    scene.floor.damping_normal_n_s_m = 2000.0
     sim = make_sim(scene, arch)
     for _ in range(10):  # 1 s
         sim.step_frame()
