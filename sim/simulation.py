@@ -166,10 +166,14 @@ class Simulation:
                 bad[name] = rows
         overflow = int(self.solver.grid.overflow[None])
         if overflow:
+            from sim.step.neighbours import BUCKET_CAPACITY, ELEMENT_BALLS
+            g = self.solver.grid
             raise SimulationDiverged(
-                f"by step {st.steps} (t = {self.time_s:.6g} s) an element had {overflow} more neighbours within "
-                f"2 r + skin than its list holds ({self.solver.grid.list_capacity}): elements overlap deeply, so contacts were "
-                f"missed; reduce sim.neighbour_skin_radii or the initial overlaps", st.steps, {"neighbour overflow": overflow})
+                f"by step {st.steps} (t = {self.time_s:.6g} s) a neighbour list or grid bucket overflowed by {overflow} "
+                f"(capacities: {g.list_capacity} elements within 2 r + skin of an element, {ELEMENT_BALLS} balls per "
+                f"element, {g.ball_capacity} elements per ball, {BUCKET_CAPACITY} elements per grid bucket): elements "
+                f"overlap deeply or balls pile up, so contacts were missed; reduce sim.neighbour_skin_radii or the "
+                f"initial overlaps", st.steps, {"neighbour overflow": overflow})
         speed = np.linalg.norm(vel, axis=1)
         limit = self.speed_limit_m_s()
         fast = np.flatnonzero(speed > limit)

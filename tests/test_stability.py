@@ -119,3 +119,16 @@ def test_energy_error_stays_bounded_over_a_long_run():
     assert sim.state.steps == 10_000
     assert max(errors) < 3e-5
     assert max(errors[50:]) < 1.2 * max(errors[:50])
+
+
+def test_a_neighbour_list_overflow_stops_the_run_with_a_diagnosis():
+    """60 spheres of r = 0.017 m crammed into 2 cm: each has 59 others within 2 r + skin, 11 more than
+    its list holds, so contacts would be missed; check_health says so instead of carrying on."""
+    from sim import scene_from_dict
+    pos = np.random.default_rng(0).uniform(-0.01, 0.01, (60, 3)) + [0.0, 1.0, 0.0]
+    scene = scene_from_dict({"elements": {"positions_m": pos.tolist()}, "floor": {"enabled": False},
+                             "sim": {"dt_s": 1e-7, "frame_rate_hz": 1e6, "allow_unstable_dt": True}})
+    sim = Simulation.from_scene(scene, arch="cpu")
+    sim.step(1)
+    with pytest.raises(SimulationDiverged, match=r"neighbour list or grid bucket overflowed by 11 \(capacities: 48"):
+        sim.check_health()

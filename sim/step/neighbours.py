@@ -3,7 +3,7 @@
 Every element keeps the list of elements within 2r + skin of it when the lists were last made,
 and every ball the elements within its radius + r + skin; the lists stay valid while no element or
 ball has moved more than half the skin since (two bodies closing in each move at most that), so
-they are remade only then. The step tracks the largest move with one atomic max per step.
+they are remade only then. The step tracks the largest move (an atomic max, read first).
 
 Made in two passes that fit the step's own loops (`sim.step.solver`), so a rebuild costs no launch
 of its own: the step's first loop empties the buckets, its second puts each element into the
@@ -21,13 +21,14 @@ import taichi as ti
 from sim.step.forces import hash_cell, same_cell
 
 # Spheres of radius r whose centres lie within 2r + skin (skin <= r) of a centre: at most
-# 0.74 x ((3r + r) / r)^3 ~ 47 by packing density, ~14 for the default skin of 1 r; 48 never
-# overflows without deep overlaps (an overflow is counted and reported by check_health)
+# 0.74 x ((3r + r) / r)^3 ~ 47 by packing density (9 on average in the paper's wall at the default
+# skin of 1 r); 48 never overflows without deep overlaps (an overflow is counted and reported by
+# check_health)
 NEIGHBOUR_CAPACITY = 48
 # elements per bucket: a cell of 3r holds at most ~5 spheres of radius r, and one bucket in ~10
 # shares two cells (twice as many buckets as elements)
 BUCKET_CAPACITY = 16
-BALL_LIST_CAPACITY = 2048
+BALL_LIST_CAPACITY = 2048  # elements within reach of one ball (a 0.08 m ball touches ~200)
 # balls one element can touch at once: more than 4 balls within reach of one element is a pile of
 # balls, and the overflow is reported like any other
 ELEMENT_BALLS = 4
