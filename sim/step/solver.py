@@ -205,9 +205,9 @@ class Solver:
     def _step_kernel(self, k: ti.i32, advance: ti.i32, close: ti.i32):
         # k: the step's place in this call; advance = 0 only evaluates forces (one kernel serves
         # both, so it is compiled once); close: the step before it is still to be closed.
-        # Nothing but the three loops at the top level, the arguments read
-        # inside them: any statement there (even an argument passed to a function) is a serial
-        # task, a launch of its own on a GPU
+        # Nothing but the three loops at the top level, the arguments read inside them: any
+        # statement there (even an argument passed to a function) is a serial task, a launch of
+        # its own on a GPU
         for i in range(self.n_bodies_loop):
             self._open(i, k, advance, close)
         for i in range(self.n_bonds_loop):
