@@ -21,6 +21,7 @@ import numpy as np
 import taichi as ti
 
 from sim.step.quat import quat_rotate
+from sim.step.state import np_float
 
 # COLOR_MODES and element_colours are re-exported: scene_draw was where callers found them
 from app.render.colours import COLOR_MODES, element_colours, material_colours  # noqa: F401
@@ -232,21 +233,39 @@ def quat_to_matrix(q) -> np.ndarray:
     ], -2)
 
 
+# a fine debris piece is drawn as this chip: an irregular octahedron (body frame, scaled so its
+# corners lie as far out as a cell's on average), 8 triangles. A copy of the piece's own cell
+# (~38 triangles) doubled the vertices handed to GGUI once ~2000 pieces flew (48 ms a frame).
+CHIP_VERTICES = np.array([[0.62, 0.05, 0.0], [-0.48, -0.08, 0.06], [0.05, 0.55, -0.04], [-0.06, -0.5, 0.03],
+                          [0.0, 0.06, 0.45], [0.04, -0.03, -0.58]])
+CHIP_TRIANGLES = np.array([[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]])
+
+
 @ti.data_oriented
 class DebrisMesh:
-    """Fine debris (`sim.step.debris.Debris`) as one flat-shaded triangle buffer: each piece is a copy of
-    its element's cell from `cells` (a CellMesh), scaled by the piece's size and moved with it,
-    in the element's colour darkened by `DEBRIS_SHADE` (fresh fracture surfaces).
+    """Fine debris (`sim.step.debris.Debris`) as one flat-shaded triangle buffer: each piece is a
+    chip (`CHIP_VERTICES`, an irregular octahedron) the size of its element scaled by the piece's
+    size, moved and turned with it, in the element's colour darkened by `DEBRIS_SHADE` (fresh
+    fracture surfaces).
 
-    Pieces are packed one after another each frame (a serial prefix sum over the debris slots,
-    cheap next to the triangles); `vertex_count` is how many corners of `vertices`, `normals`,
-    `corner_colours` to draw. The buffer holds `headroom` x the mean cell's triangles per slot;
-    pieces beyond it are not drawn.
+    Pieces are packed one after another each frame (a serial prefix sum over the debris slots);
+    `vertex_count` is how many corners of `vertices`, `normals`, `corner_colours` to draw.
     """
 
-    def __init__(self, cells: CellMesh, debris, headroom: float = 1.5):
+    def __init__(self, cells: CellMesh, debris):
         self.cells, self.debris = cells, debris
-        self.capacity = max(1, int(math.ceil(debris.cap * cells.mean_triangles * headroom)))  # triangles
+        n_tri = len(CHIP_TRIANGLES)
+        self.chip_triangles = n_tri
+        self.capacity = max(1, debris.cap * n_tri)  # triangles
+        cell_reach = float(np.linalg.norm(cells.body_vertices.to_numpy(), axis=1).mean())
+        size = cell_reach / float(np.linalg.norm(CHIP_VERTICES, axis=1).mean())
+        v = CHIP_VERTICES[CHIP_TRIANGLES] * size                       # (8, 3 corners, 3), m
+        normals = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
+        normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+        self.chip_corners = ti.Vector.field(3, float, 3 * n_tri)
+        self.chip_normals = ti.Vector.field(3, float, n_tri)
+        self.chip_corners.from_numpy(v.reshape(-1, 3).astype(np_float()))
+        self.chip_normals.from_numpy(normals.astype(np_float()))
         self.first = ti.field(ti.i32, debris.cap)   # first output triangle of each slot
         self.total = ti.field(ti.i32, ())
         self.vertices = ti.Vector.field(3, ti.f32, 3 * self.capacity)
@@ -265,30 +284,23 @@ class DebrisMesh:
     def _update(self, pos: ti.template(), quat: ti.template(), scale: ti.template(), owner: ti.template(),
                 alive: ti.template()):
         c = self.cells
+        n_tri = ti.static(self.chip_triangles)
         total = 0
         ti.loop_config(serialize=True)
         for d in range(self.debris.cap):
             self.first[d] = total
             if alive[d]:
-                e = owner[d]
-                count = c.triangle_offset[e + 1] - c.triangle_offset[e]
-                if total + count <= self.capacity:
-                    total += count
-                else:
-                    self.first[d] = -1
+                total += n_tri
         self.total[None] = total
         for d in range(self.debris.cap):
-            if alive[d] and self.first[d] >= 0:
-                e = owner[d]
+            if alive[d]:
                 q, p, k_scale = quat[d], pos[d], scale[d]
-                col = c.colours[e] * DEBRIS_SHADE
-                t0 = c.triangle_offset[e]
-                for t in range(t0, c.triangle_offset[e + 1]):
-                    out = 3 * (self.first[d] + t - t0)
-                    tri = c.triangles[t]
-                    nrm = ti.cast(quat_rotate(q, c.body_normals[t]), ti.f32)
+                col = c.colours[owner[d]] * DEBRIS_SHADE
+                for t in range(n_tri):
+                    out = 3 * (self.first[d] + t)
+                    nrm = ti.cast(quat_rotate(q, self.chip_normals[t]), ti.f32)
                     for k in ti.static(range(3)):
-                        corner = ti.cast(p + quat_rotate(q, k_scale * c.body_vertices[tri[k]]), ti.f32)
+                        corner = ti.cast(p + quat_rotate(q, k_scale * self.chip_corners[3 * t + k]), ti.f32)
                         self.vertices[out + k] = corner
                         self.normals[out + k] = nrm
                         self.corner_colours[out + k] = col

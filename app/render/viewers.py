@@ -244,7 +244,7 @@ class OffscreenViewer:
         self._canvas.scene(scene)
 
     def _update_debris(self, sim) -> int:
-        """Fill the debris buffer (scaled cell copies) when the simulation sheds debris; returns
+        """Fill the debris buffer (one chip per piece) when the simulation sheds debris; returns
         the corners to draw (0: none, or a model without cells, whose debris are not drawn)."""
         debris = getattr(sim, "debris", None)
         if debris is None or self.cells is None or debris.count[None] == 0:
