@@ -14,7 +14,7 @@ from sim.step.state import np_float
 
 from app.render.colours import (FRAGMENT_MAIN, MAP_BRITTLE, MAP_HARD, NO_BONDS, STONE, element_colours, fragment_palette,
                                 map_colours, ramp)
-from app.render.scene_draw import Camera, CellMesh, cell_triangle_normals, inflated_vertices, quat_to_matrix
+from app.render.scene_draw import Camera, CellMesh, cell_face_bonds, cell_triangle_normals, inflated_vertices, quat_to_matrix
 from app.render.viewers import BACKGROUND, NullViewer, OffscreenViewer
 
 from conftest import ROOT, precision_for, require_offscreen
@@ -132,6 +132,36 @@ def test_update_moves_and_rotates_every_cell(wall_sim):
     t5 = np.flatnonzero(owner == 5)
     k = tri[t5[0], 0] - cells.vertex_offset[5]
     np.testing.assert_allclose(got[t5[0], 0], pos[5] + [-v5[k, 1], v5[k, 0], v5[k, 2]], atol=2e-6)
+    sim.reset()
+
+
+def test_a_face_between_bonded_cells_is_drawn_only_once_the_bond_breaks(wall_sim):
+    """Each cell face knows the bond across it (its owner's centre mirrored in the face is the
+    neighbour's); while that bond holds the face is inside the wall and collapses to a point."""
+    sim, cells, md = wall_sim, wall_sim.model.cells, wall_sim.model
+    faces = cell_face_bonds(md)
+    tri = cells.triangles
+    owner = np.repeat(np.arange(cells.n_cells), np.diff(cells.triangle_offset))
+    bonded = faces >= 0
+    assert bonded.mean() > 0.7  # most faces are between two cells of the wall
+    assert np.all((md.bond_pairs[faces[bonded]] == owner[bonded, None]).any(axis=1))  # the owner is an end
+    on_box = np.abs(cell_triangle_normals(cells)).max(axis=1) > 1.0 - 1e-9
+    assert not bonded[on_box].any()  # the wall's outer faces have no bond across them
+    mesh = CellMesh(cells, face_bonds=faces)
+    st = sim.state
+    mesh.update(st)
+    corners = mesh.vertices.to_numpy().reshape(-1, 3, 3)
+    area = np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1)
+    assert np.all(area[bonded] == 0.0) and np.all(area[~bonded] > 0.0)
+    broken = faces[bonded][0]
+    intact = st.bond_intact.to_numpy()
+    intact[broken] = 0
+    st.bond_intact.from_numpy(intact)
+    mesh.update(st)
+    corners = mesh.vertices.to_numpy().reshape(-1, 3, 3)
+    area = np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1)
+    assert np.all(area[faces == broken] > 0.0)  # both cells' faces of the broken bond are back
+    assert len(np.unique(owner[faces == broken])) == 2
     sim.reset()
 
 

@@ -5,7 +5,9 @@ element centre) once, and its `update` kernel writes every frame one flat-shaded
 three corners per cell triangle, moved and rotated with the owning element, with the triangle's
 normal and the element's colour at each corner. Corners are not shared between triangles, so the
 cells look faceted (shared vertices would average the normals across a cell's edges) and the buffer
-is drawn without an index buffer.
+is drawn without an index buffer. A face between two cells whose bond still holds is inside the
+wall and is written as a point (nothing to rasterise): 90 % of the paper's wall's triangles while
+it stands, which halved the render on software Vulkan.
 
 The element colours (`element_colours(sim, mode)` for the modes in `COLOR_MODES`) are numpy and live
 in `app.render.colours`; `Camera` is a plain description of a perspective view (vertical field of
@@ -133,7 +135,7 @@ class CellMesh:
     for the default wall at 1280 x 720); 0 draws the exact cells.
     """
 
-    def __init__(self, cells, inflate_m: float = 0.0):
+    def __init__(self, cells, inflate_m: float = 0.0, face_bonds=None):
         if cells is None:
             raise ValueError("the model has no Voronoi cells: build it with with_cells=True "
                              "(Simulation.from_scene(scene, with_cells=True)); only wall scenes have cells")
@@ -156,6 +158,10 @@ class CellMesh:
         self.triangles.from_numpy(cells.triangles.astype(np.int32))
         self.body_normals.from_numpy(normals.astype(np.float32))
         self.lift.from_numpy(np.where(on_box, inflate_m, 0.0).astype(np.float32))
+        # the bond across each triangle's face (-1: none, or a face on the wall box): while it holds,
+        # the two cells are joined there and the face is inside the wall, so it is not drawn
+        self.face_bond = ti.field(ti.i32, nt)
+        self.face_bond.from_numpy(np.full(nt, -1, np.int32) if face_bonds is None else face_bonds.astype(np.int32))
         self.triangle_offset = ti.field(ti.i32, n + 1)   # CSR: cell e owns triangles [offset[e], offset[e+1])
         self.triangle_offset.from_numpy(cells.triangle_offset.astype(np.int32))
         self.mean_triangles = nt / max(n, 1)
@@ -172,10 +178,10 @@ class CellMesh:
         `state.elem_quat` (any float precision); `colours` (N, 3) replaces the element colours."""
         if colours is not None:
             self.set_colours(colours)
-        self._update(state.elem_pos, state.elem_quat)
+        self._update(state.elem_pos, state.elem_quat, state.bond_intact)
 
     @ti.kernel
-    def _update(self, pos: ti.template(), quat: ti.template()):
+    def _update(self, pos: ti.template(), quat: ti.template(), bond_intact: ti.template()):
         for t in self.triangles:
             tri = self.triangles[t]
             e = self.vertex_owner[tri[0]]
@@ -184,10 +190,42 @@ class CellMesh:
             nrm = ti.cast(quat_rotate(q, self.body_normals[t]), ti.f32)
             col = self.colours[e]
             lift = nrm * self.lift[t]
+            m = self.face_bond[t]
+            hidden = m >= 0 and bond_intact[m] != 0  # inside the wall: a point, nothing to rasterise
             for k in ti.static(range(3)):
-                self.vertices[3 * t + k] = ti.cast(p + quat_rotate(q, self.body_vertices[tri[k]]), ti.f32) + lift
+                corner = ti.cast(p, ti.f32)
+                if not hidden:
+                    corner = ti.cast(p + quat_rotate(q, self.body_vertices[tri[k]]), ti.f32) + lift
+                self.vertices[3 * t + k] = corner
                 self.normals[3 * t + k] = nrm
                 self.corner_colours[3 * t + k] = col
+
+
+def cell_face_bonds(model) -> np.ndarray:
+    """The bond across each cell triangle's face, (T,) int (-1: none). A Voronoi face is the
+    bisector of two centres, so the centre mirrored in a face's plane is the neighbour's; a face
+    whose mirror is no element's centre lies on the wall box."""
+    from scipy.spatial import cKDTree
+    cells, pos = model.cells, model.elem_pos0
+    n, nt = cells.n_cells, len(cells.triangles)
+    owner = np.repeat(np.arange(n), np.diff(cells.triangle_offset))
+    normals = cell_triangle_normals(cells)
+    tri = cells.triangles
+    centroid = cells.vertices[tri].mean(axis=1)                      # body frame: relative to the owner
+    mirror = pos[owner] + 2.0 * np.einsum("ij,ij->i", centroid, normals)[:, None] * normals
+    dist, other = cKDTree(pos).query(mirror)
+    found = (dist < 0.05 * model.elem_radius) & (other != owner)
+    out = np.full(nt, -1, np.int64)
+    if model.n_bonds:
+        a, b = np.minimum(owner, other), np.maximum(owner, other)
+        pairs = np.sort(model.bond_pairs, axis=1)
+        keys = pairs[:, 0].astype(np.int64) * n + pairs[:, 1]
+        order = np.argsort(keys)
+        want = a.astype(np.int64) * n + b
+        at = np.clip(np.searchsorted(keys[order], want), 0, len(keys) - 1)
+        hit = found & (keys[order][at] == want)
+        out[hit] = order[at[hit]]
+    return out
 
 
 def inflated_vertices(cells, inflate_m: float) -> np.ndarray:

@@ -26,7 +26,7 @@ from typing import Optional, Protocol
 import numpy as np
 
 from app.render.colours import COLOR_MODES, cell_shade, element_colours
-from app.render.scene_draw import Camera, CellMesh, DebrisMesh
+from app.render.scene_draw import Camera, CellMesh, DebrisMesh, cell_face_bonds
 
 BACKGROUND = (0.11, 0.12, 0.14)
 FLOOR_COLOUR = (0.32, 0.31, 0.29)
@@ -147,7 +147,8 @@ class OffscreenViewer:
         self._model = md
         self._colour_key = None
         self._debris_mesh = None
-        self.cells = CellMesh(md.cells, inflate_m=self.inflate_m) if md.cells is not None else None
+        self.cells = (CellMesh(md.cells, inflate_m=self.inflate_m, face_bonds=cell_face_bonds(md))
+                      if md.cells is not None else None)
         if self.cells is None:  # explicit elements: spheres of the element radius
             self._elem_centres = ti.Vector.field(3, ti.f32, md.n_elements)
             self._elem_colours = ti.Vector.field(3, ti.f32, md.n_elements)
