@@ -218,7 +218,9 @@ class Solver:
     @ti.kernel
     def _steps_serial(self, count: ti.i32, advance: ti.i32):
         # the same steps, their loops nested in a serial loop: one launch, one core, no thread-pool
-        # round trip per loop (which at a few thousand elements costs more than the loop's work)
+        # round trip per loop (which at a few thousand elements costs more than the loop's work).
+        # The three loops are written out in both kernels: a function holding them, called with
+        # the arguments, would add a serial task to every parallel step
         ti.loop_config(serialize=True)
         for k in range(count):
             close = ti.select(k > 0, 1, 0)
