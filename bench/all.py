@@ -4,8 +4,8 @@
 
 Full run (no --quick): each script writes its bench/results/<name>.json and docs/img/<name>.png,
 then `python bench/report.py` rewrites the marked blocks of BENCHMARKS.md. Expect an hour or more
-on the 2-core development machine (work_precision alone estimates 35-50 minutes; throughput's
-131k-element wall took nearly 5 minutes to build), with nothing else running, or the timings mean
+on the 2-core development machine (work_precision took 5 minutes in its last run; throughput's
+131k-element wall takes nearly 5 minutes to build), with nothing else running, or the timings mean
 little.
 
 --quick: a smoke test that leaves the committed results, plots and BENCHMARKS.md alone:
@@ -18,7 +18,8 @@ and report.py then renders TMP's JSON into a copy, TMP/BENCHMARKS.md, to show wh
 would look like. TMP is a new temporary folder, printed at the end.
 
 Scripts run in this order: stability, throughput, skipping, work_precision (regroup.py,
-reproduce.py and compile_once.py, which compares against an older checkout, are not part of it;
+reproduce.py, sleep_threshold.py, peer.py (or throughput.py --peer, with LAMMPS installed) and the
+two that compare against an older checkout, compile_once.py and speedup.py, are not part of it;
 run them by hand). A script that fails does not stop the others;
 the exit status is 1 if any failed (or report.py did), 0 otherwise.
 """
