@@ -157,8 +157,7 @@ class NeighbourGrid:
         for k in range(self.b):
             d = ball_pos[k] - xi
             reach = ball_radius[k] + extra_reach
-            in_play = ball_active[k] != 0 or launch_time[k] < ti.math.inf
-            if in_play and d.dot(d) < reach * reach:
+            if ball_in_play(ball_active, launch_time, k) and d.dot(d) < reach * reach:
                 self.elem_ball[i, ti.min(count, ELEMENT_BALLS)] = k
                 count += 1
         if count > ELEMENT_BALLS:
@@ -192,6 +191,12 @@ class NeighbourGrid:
             count = cap
         self.ball_count[k] = count
         self.ball_pos_at_build[k] = xk
+
+
+@ti.func
+def ball_in_play(ball_active: ti.template(), launch_time: ti.template(), k):
+    """Ball slot k is flying, or due to launch (an empty slot's launch time is inf)."""
+    return ball_active[k] != 0 or launch_time[k] < ti.math.inf
 
 
 @ti.func

@@ -32,7 +32,7 @@ import taichi as ti
 from sim.step.control import Control
 from sim.step.forces import bend_exceeds, bond_state, contact_energy, floor_contact, sphere_contact
 from sim.step.model_fields import ModelFields
-from sim.step.neighbours import NeighbourGrid
+from sim.step.neighbours import NeighbourGrid, ball_in_play
 from sim.step.quat import quat_from_rotvec, quat_mul
 from sim.step.state import State
 
@@ -245,8 +245,7 @@ class Solver:
         return dt * advance, ti.cast(step_no, float) * dt, step_no & 1
 
     @ti.func
-    def _rebuild_now(self, k, advance):
-        h, t_now, parity = self._clock(k, advance)
+    def _rebuild_now(self, parity):
         return self.grid.rebuild_now(parity, self.model.params.skin[None])
 
     @ti.func
@@ -413,7 +412,7 @@ class Solver:
         60x slower steps on lavapipe)."""
         s, sc = self.state, self.scratch
         h, t_now, parity = self._clock(k_step, advance)
-        if k < self.n and self._rebuild_now(k_step, advance):
+        if k < self.n and self._rebuild_now(parity):
             self.grid.insert(k, s.elem_pos[k], self.model.params.cell_size[None])
         if k < sc.n_active_bonds[None]:
             self._bond_force(sc.bond_active[k], t_now)
@@ -483,7 +482,8 @@ class Solver:
     @ti.func
     def _gather(self, i, k_step, advance):
         P, s = self.model.params, self.state
-        rebuild = self._rebuild_now(k_step, advance)
+        h, t_now, parity = self._clock(k_step, advance)
+        rebuild = self._rebuild_now(parity)
         if i < self.n:
             if rebuild:
                 self.grid.build_list(i, s.elem_pos, P.list_reach[None])
@@ -501,8 +501,7 @@ class Solver:
 
     @ti.func
     def _ball_in_play(self, k):
-        """Flying, or due to launch (an empty slot's launch time is inf)."""
-        return self.state.ball_active[k] != 0 or self.control.ball_launch_time[k] < ti.math.inf
+        return ball_in_play(self.state.ball_active, self.control.ball_launch_time, k)
 
     @ti.func
     def _element_force(self, i):
