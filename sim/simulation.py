@@ -55,7 +55,10 @@ class Simulation:
             raise SceneError(f"a time step of {scene.dt:.4g} s ({scene.steps_per_frame} steps per frame) exceeds the "
                              f"stability bound 2 / omega_max = {bound:.4g} s of this scene's stiffest bond and contact; "
                              f"set sim.dt_s <= {bound:.4g} (or sim.allow_unstable_dt = true to try anyway)",
-                             scene.name, "sim.dt_s")
+                             scene.source, "sim.dt_s")
+        from sim.build.travel import check_step_travel
+        if not scene.sim.allow_unstable_dt:
+            check_step_travel(scene, model.elem_radius, model.elem_vel0, scene.source)  # no tunnelling
         self.arch = init_taichi(self.arch_requested, self.precision)
         self.model = model
         structure = Structure.of(scene, model.n_elements, bond_capacity(model.n_bonds))
@@ -249,7 +252,15 @@ class Simulation:
     def fire(self, position, velocity, radius_m: float = 0.08, density_kg_m3: float = 7800.0,
              recycle: bool = False) -> int:
         """Launch a ball now from a free slot; returns the slot, or -1 when all slots are used
-        (with recycle=True the oldest slot is reused instead)."""
+        (with recycle=True the oldest slot is reused instead). SceneError for a ball too fast for
+        the built time step (it would tunnel)."""
+        from sim.build.travel import round_down, max_fire_speed
+        speed, fastest = float(np.linalg.norm(velocity)), max_fire_speed(self.scene, self.model.elem_radius, radius_m)
+        if speed > fastest:  # the step is fixed once built: a faster ball would tunnel (sim/build/travel.py)
+            raise SceneError(f"a {radius_m:g} m ball at {speed:.4g} m/s would move too far per step of {self.dt:.4g} s "
+                             f"(sim.max_step_travel_radii = {self.scene.sim.max_step_travel_radii:g}); fire at most "
+                             f"{round_down(fastest)} m/s, or put the speed in the scene's shots so the step is chosen for it",
+                             "fire", "velocity")
         slot = self.control.shots_used
         if slot >= self.state.n_balls:
             if not recycle:

@@ -61,7 +61,7 @@ def test_check_health_names_the_element():
 
 
 @pytest.mark.parametrize("overrides", [
-    ["shots[0].velocity_m_s=[0, 0, -200]"],                                   # a very fast ball
+    ["shots[0].velocity_m_s=[0, 0, -200]", "sim.dt_s=0"],                     # a very fast ball (sub-stepped)
     ["shots[0].velocity_m_s=[0, 0, -1]"],                                     # a slow one
     ["shots[0].density_kg_m3=1e6", "shots[0].velocity_m_s=[0, 0, -30]"],      # a very heavy one
     ["fracture.strategy=\"uniform\"", "fracture.uniform_strength=1e-6"],       # all brittle

@@ -288,7 +288,11 @@ class Sandbox:
         target = hit.point if hit is not None else origin + direction * np.linalg.norm(
             np.asarray(cam.lookat) - origin)
         start = target - direction * (c.ball_start_m + c.ball_radius_m)
-        slot = self.sim.fire(start, direction * c.ball_speed_m_s, c.ball_radius_m, c.ball_density_kg_m3, recycle=True)
+        try:
+            slot = self.sim.fire(start, direction * c.ball_speed_m_s, c.ball_radius_m, c.ball_density_kg_m3, recycle=True)
+        except SceneError as exc:  # too fast for this scene's step: say so, keep running
+            self.say(str(exc), error=True)
+            return -1
         self.balls_fired += 1
         return slot
 

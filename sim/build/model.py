@@ -15,6 +15,7 @@ import numpy as np
 
 from sim.build.bonds import bond_adjacency, delaunay_bonds
 from sim.build.packing import PackingResult, min_centre_distance, pack_box, spatial_order
+from sim.build.travel import check_reachable, travel_dt
 from sim.scene.spec import Scene
 
 
@@ -125,8 +126,9 @@ def build_model(scene: Scene, with_cells: bool = True, progress=None) -> Model:
         adjacency=bond_adjacency(pairs, len(pos)), anchor_elem=anchors, box_lo=box_lo, box_hi=box_hi, cells=cells,
         packing=packing, info=info,
     )
-    if scene.sim.dt_s <= 0.0:  # automatic: a fraction of this wall's own bound
-        model.scene = scene.with_dt(scene.sim.dt_bound_fraction * model.stable_dt_estimate())
+    check_reachable(scene, r, vel, scene.source)
+    if scene.sim.dt_s <= 0.0:  # automatic: a fraction of this wall's own bound, sub-stepped for fast bodies
+        model.scene = scene.with_dt(min(scene.sim.dt_bound_fraction * model.stable_dt_estimate(), travel_dt(scene, r, vel)))
     return model
 
 

@@ -80,7 +80,8 @@ def scene_from_dict(data: dict, source: str = "<scene>") -> Scene:
     name = data.get("name", Path(source).stem if source != "<scene>" else "scene")
     if not isinstance(name, str):
         raise SceneError("must be a string", source, "name")
-    scene = Scene(shots=shots, name=name, source_dir=str(Path(source).parent) if source != "<scene>" else None, **specs)
+    scene = Scene(shots=shots, name=name, source_dir=str(Path(source).parent) if source != "<scene>" else None,
+                  source_file=source if source != "<scene>" else None, **specs)
     if "elements" in specs and "wall" not in specs:
         scene.wall = None
     return validate_scene(scene, source)

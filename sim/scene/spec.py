@@ -186,7 +186,9 @@ class SimSpec:
     sleep_speed_m_s: float = param(0.005, "m/s", "sleeping: an element sleeps once its speed and rim speed |omega| r stayed below this for sleep_after_s; moving faster than this, it wakes its sleeping neighbours", lo=0.0)
     sleep_after_s: float = param(0.02, "s", "sleeping: how long an element must stay below sleep_speed_m_s (longer than a bond vibration period, ~1.4 ms by default, so a vibrating element is not caught at a turning point)", lo=0.0, lo_open=True)
     sleep_wake_load: float = param(0.25, "", "sleeping: a bond with a sleeping end wakes it once the bond has passed this fraction of its breaking thresholds (stretch, bend or twist x p_i), so bonds cannot snap against a sleeper held fixed", lo=0.0, hi=1.0)
-    allow_unstable_dt: bool = param(False, "", "accept a dt_s above the stability bound 2 / omega_max the engine computes from the stiffest bond and contact (refused otherwise, with the bound in the message); for stability benchmarks")
+    max_step_travel_radii: float = param(0.25, "", "no tunnelling: no ball or element may move more than this x the smallest radius (element or ball) in one step, elements counted at 2 x the fastest ball (what a heavy ball's hit gives a light element); the automatic step is shortened (sub-stepped) to keep it, a dt_s that breaks it is refused (sim/build/travel.py)", lo=0.0, lo_open=True, hi=2.0)
+    max_steps_per_frame: int = param(20000, "", "no tunnelling: a shot so fast that keeping max_step_travel_radii needs more steps per frame than this is refused (lower its speed)", lo=1)
+    allow_unstable_dt: bool = param(False, "", "accept a dt_s above the stability bound 2 / omega_max the engine computes from the stiffest bond and contact, or one that breaks max_step_travel_radii (refused otherwise, with the bound in the message); for stability benchmarks")
 
 
 @dataclass
@@ -204,6 +206,12 @@ class Scene:
     sim: SimSpec = field(default_factory=SimSpec)
     name: str = "scene"
     source_dir: Optional[str] = None  # folder of the scene file: relative map paths start there
+    source_file: Optional[str] = None  # the scene file, named by errors found after loading (None: built in Python)
+
+    @property
+    def source(self) -> str:
+        """What errors about this scene name: its file, or its name when it has none."""
+        return self.source_file or self.name
 
     def __post_init__(self):
         if self.wall is None and self.elements is None:
@@ -232,6 +240,12 @@ SECTIONS = {
     "floor": FloorSpec, "fracture": FractureSpec, "debris": DebrisSpec, "camera": CameraSpec,
     "sim": SimSpec,
 }
+
+
+# Every number becomes a 32-bit float in the Taichi fields (f32 holds 1.2e-38..3.4e38, and products
+# such as r^2 or m v^2 must stay inside it): a nonzero magnitude outside this range is a typo or
+# garbage, never a physical value of a scene, and is refused rather than overflowing to inf or 0.
+SMALLEST_MAGNITUDE, LARGEST_MAGNITUDE = 1e-30, 1e30
 
 
 class SceneError(ValueError):
@@ -263,6 +277,7 @@ def check_value(spec_cls, name: str, value, source: str, key: str):
         value = float(value)
         if not math.isfinite(value):
             raise SceneError(f"expected a finite number, got {value!r}", source, key)
+        _check_magnitude(np.array([value]), meta, source, key)
     elif isinstance(default, str):
         if not isinstance(value, str):
             raise SceneError(f"expected a string, got {value!r}", source, key)
@@ -282,6 +297,15 @@ def _check_range(value, meta, source, key):
         raise SceneError(f"{value!r} is out of range: must be {op} {lo}{unit}" + (f" and <= {hi}{unit}" if hi is not None else ""), source, key)
     if hi is not None and value > hi:
         raise SceneError(f"{value!r} is out of range: must be <= {hi}{unit}", source, key)
+
+
+def _check_magnitude(values: np.ndarray, meta, source, key):
+    magnitude = np.abs(values)
+    bad = (magnitude != 0.0) & ((magnitude < SMALLEST_MAGNITUDE) | (magnitude > LARGEST_MAGNITUDE))
+    if np.any(bad):
+        unit = f" {meta['unit']}" if meta.get("unit") else ""
+        raise SceneError(f"{values[bad][0].item()!r} is out of range: a value must be 0 or between "
+                         f"{SMALLEST_MAGNITUDE:g} and {LARGEST_MAGNITUDE:g}{unit} in magnitude", source, key)
 
 
 def _check_array(value, meta, source, key):
@@ -308,6 +332,7 @@ def _check_array(value, meta, source, key):
             raise SceneError(f"expected a list of [{'i, j' if width == 2 else 'x, y, z'}] lists", source, key)
     if not np.all(np.isfinite(arr)):
         raise SceneError("expected finite numbers", source, key)
+    _check_magnitude(arr, meta, source, key)
     if meta.get("lo") is not None:
         lo = meta["lo"]
         if np.any(arr < lo) or (meta.get("lo_open") and np.any(arr == lo)):
@@ -353,4 +378,40 @@ def validate_scene(scene: Scene, source: str = "<scene>") -> Scene:
         w = scene.wall
         if 2 * w.element_radius_m > min(w.size_m):
             raise SceneError(f"element diameter {2 * w.element_radius_m} m does not fit in the wall {list(w.size_m)} m", source, "wall.element_radius_m")
+    _check_shots_start_clear(scene, source)
     return scene
+
+
+# a ball exactly touching the wall or another ball is clear: allow for the rounding of the positions
+_TOUCHING = 1.0 - 1e-9
+
+
+def _check_shots_start_clear(scene: Scene, source: str):
+    """A ball must start outside the wall (the box its element centres fill, or every explicit
+    element) and apart from every ball launched at the same time: overlapping, the contact springs
+    would start compressed by up to a radius and fling both apart at absurd speeds."""
+    if scene.wall is not None:
+        size, base = np.asarray(scene.wall.size_m), np.asarray(scene.wall.base_center_m)
+        box_lo = base - np.array([size[0] / 2, 0.0, size[2] / 2])
+        box_hi = box_lo + size
+    for i, shot in enumerate(scene.shots):
+        centre, radius, key = np.asarray(shot.position_m), shot.radius_m, f"shots[{i}].position_m"
+        where = f"the ball (radius {radius:g} m at {[round(float(x), 6) for x in centre]} m)"
+        if scene.wall is not None:
+            gap = float(np.linalg.norm(np.maximum(0.0, np.maximum(box_lo - centre, centre - box_hi))))
+            if gap < radius * _TOUCHING:
+                box = ", ".join(f"{axis} {lo:g}..{hi:g}" for axis, lo, hi in zip("xyz", box_lo, box_hi))
+                raise SceneError(f"{where} starts inside the wall ({box} m): start it at least its radius "
+                                 f"outside, e.g. z >= {box_hi[2] + radius:g} m in front of it", source, key)
+        else:
+            gaps = np.linalg.norm(np.asarray(scene.elements.positions_m) - centre, axis=1) - scene.elements.radius_m
+            if np.any(gaps < radius * _TOUCHING):
+                j = int(np.argmin(gaps))
+                raise SceneError(f"{where} starts inside element {j} (elements.positions_m[{j}]): start it at "
+                                 f"least the two radii from every element", source, key)
+        for j, other in enumerate(scene.shots[:i]):
+            apart = float(np.linalg.norm(centre - np.asarray(other.position_m)))
+            if other.time_s == shot.time_s and apart < (radius + other.radius_m) * _TOUCHING:
+                raise SceneError(f"{where} overlaps shots[{j}], launched at the same time ({shot.time_s:g} s): "
+                                 f"their centres are {apart:.4g} m apart, under the sum of their radii "
+                                 f"({radius + other.radius_m:g} m); move one or launch it later", source, key)

@@ -46,7 +46,7 @@ def uses_serial_loop(scene, n_elements: int) -> bool:
         # of one launch ran): refuse rather than give a wrong answer
         from sim.scene.spec import SceneError
         raise SceneError(f"sim.step_loop = \"serial\" runs on CPU backends only, not on {current_arch()}; "
-                         f"use \"auto\" or \"parallel\"", scene.name, "sim.step_loop")
+                         f"use \"auto\" or \"parallel\"", scene.source, "sim.step_loop")
     if loop == "auto":
         return cpu and n_elements <= scene.sim.serial_max_elements
     return loop == "serial"
