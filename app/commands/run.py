@@ -17,8 +17,10 @@ def apply_cli_overrides(args) -> list[str]:
     """Flags become --set overrides (so they get the scene file's checks); explicit --set wins."""
     overrides = []
     if getattr(args, "map", None):
+        import json
         from pathlib import Path
-        overrides += [f'fracture.map="{Path(args.map).resolve().as_posix()}"', 'fracture.strategy="hierarchical"']
+        # a JSON string is a TOML basic string: quotes and backslashes in the path stay the path's
+        overrides += [f"fracture.map={json.dumps(Path(args.map).resolve().as_posix())}", 'fracture.strategy="hierarchical"']
     overrides += list(args.overrides)
     if args.arch:
         overrides.append(f'sim.arch="{args.arch}"')

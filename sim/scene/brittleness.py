@@ -197,6 +197,6 @@ def load_scene_map(spec, scene_dir: Optional[Path] = None):
     if not spec.map:
         return None
     path = Path(spec.map)
-    if not path.is_absolute() and scene_dir is not None and (scene_dir / path).exists():
-        path = scene_dir / path
+    if not path.is_absolute() and scene_dir is not None and os.path.exists(scene_dir / path):
+        path = scene_dir / path   # os.path.exists: False (not an OSError) for a name too long for the system
     return load_map(path)

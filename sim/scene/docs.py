@@ -16,6 +16,12 @@ the file and the key (exit code 2). SI units throughout. Any key can be overridd
 with `--set section.key=value` (TOML syntax for the value: `--set sim.frames=30`,
 `--set shots[0].velocity_m_s=[0,0,-20]`, `--set sim.arch=vulkan`).
 
+Beyond each key's range: every number must be 0 or between 1e-30 and 1e30 in magnitude (the
+simulation runs in 32-bit floats, where anything outside that overflows or vanishes); a ball must
+start outside the wall's box (or every explicit element) and apart from every ball launched at the
+same time; explicit elements must be at distinct positions; a manual camera must look at a point
+other than its own position, with an `up` that is not along the view.
+
 The method these keys parametrise (the paper's equations and where Shatterbox departs from it) is
 [method.md](method.md). The same scene can be built in Python:
 

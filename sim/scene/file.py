@@ -94,7 +94,7 @@ def read_toml(path) -> dict:
         text = Path(path).read_text(encoding="utf-8")
     except FileNotFoundError:
         raise SceneError("file not found", source) from None
-    except (OSError, UnicodeDecodeError) as exc:
+    except (OSError, ValueError) as exc:  # ValueError: undecodable bytes, a NUL in the path
         raise SceneError(f"cannot read: {exc}", source) from None
     try:
         return tomllib.loads(text)

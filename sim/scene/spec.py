@@ -378,8 +378,30 @@ def validate_scene(scene: Scene, source: str = "<scene>") -> Scene:
         w = scene.wall
         if 2 * w.element_radius_m > min(w.size_m):
             raise SceneError(f"element diameter {2 * w.element_radius_m} m does not fit in the wall {list(w.size_m)} m", source, "wall.element_radius_m")
+    if scene.elements is not None and len(scene.elements.positions_m) > 1:
+        from scipy.spatial import cKDTree
+        pairs = cKDTree(np.asarray(scene.elements.positions_m)).query_pairs(1e-6 * scene.elements.radius_m)
+        if pairs:  # no direction to push them apart along: the contact force would be NaN
+            i, j = sorted(min(pairs))
+            raise SceneError(f"elements {i} and {j} are at the same position", source, f"elements.positions_m[{j}]")
+    if scene.camera.framing == "manual":
+        _check_manual_camera(scene.camera, source)
     _check_shots_start_clear(scene, source)
     return scene
+
+
+def _check_manual_camera(camera: "CameraSpec", source: str):
+    """A view needs a direction and an up that is not along it (else its basis is NaN)."""
+    view = np.subtract(camera.lookat_m, camera.position_m)
+    up = np.asarray(camera.up, dtype=np.float64)
+    if not np.linalg.norm(view) > 0.0:
+        raise SceneError(f"the camera looks at its own position {list(camera.position_m)}: "
+                         f"give camera.lookat_m another point", source, "camera.lookat_m")
+    if not np.linalg.norm(up) > 0.0:
+        raise SceneError("must not be [0, 0, 0]: it is the direction that is up in the picture", source, "camera.up")
+    if np.linalg.norm(np.cross(view / np.linalg.norm(view), up / np.linalg.norm(up))) < 1e-6:
+        raise SceneError(f"{list(camera.up)} is along the view direction {view.tolist()}: no picture has that "
+                         f"up; give a direction across it, e.g. [0, 1, 0]", source, "camera.up")
 
 
 # a ball exactly touching the wall or another ball is clear: allow for the rounding of the positions
