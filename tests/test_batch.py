@@ -1,5 +1,6 @@
 """`shatterbox batch`: a two-run sweep makes both videos, the contact sheet and the table; a failing
-run is reported and the other still finishes; Ctrl-C still writes the table of the runs done; bad
+run is reported and the other still finishes; Ctrl-C still writes the table of the runs done; a
+batch run again keeps the runs it finished and records the rest; bad
 batch files exit 2 naming the file and the key; sweeps expand into named runs; the batch keys carry
 unit, range and doc metadata, values are checked against it and docs/batch.md's key tables are made from it.
 
@@ -122,6 +123,34 @@ def test_ctrl_c_stops_and_still_writes_the_table(offscreen, folder):
     assert [(r["run"], r["status"]) for r in rows] == [(NAMES[0], "interrupted")]
     assert "not started: " + NAMES[1] in stderr
     assert (out / "contact_sheet.png").is_file()
+
+
+def test_a_batch_run_again_keeps_its_finished_runs_and_records_the_rest(offscreen, folder):
+    text = HEAD + '[[runs]]\nname = "good"\nscene = "tiny.toml"\n\n' \
+                  '[[runs]]\nname = "bad"\nscene = "tiny.toml"\nmap = "half.png"\n'
+    path, out = write_batch(folder, text), folder / "out"
+    batch = load_batch(path, out=out)
+    half = (folder / "half.png").read_bytes()
+    (folder / "half.png").unlink()  # the second run fails, as an interrupted one would stop
+    first = run_batch(batch, jobs=1, progress=False)
+    assert [r.status for r in first.results] == ["ok", "failed"]
+    good = [out / f"good.{ext}" for ext in ("mp4", "json", "log", "final.png")]
+    stamps = [p.stat().st_mtime_ns for p in good]
+    (folder / "half.png").write_bytes(half)
+    second = run_batch(load_batch(path, out=out), jobs=1, progress=False)
+    assert second.exit_code == 0 and [r.status for r in second.results] == ["ok", "ok"]
+    assert [run.name for run in second.kept] == ["good"]
+    assert [p.stat().st_mtime_ns for p in good] == stamps  # kept, not recorded again
+    assert len(read_video(out / "bad.mp4")[0]) == FRAMES
+    rows, table = read_table(out)
+    assert [(r["run"], r["status"]) for r in rows] == [("good", "ok"), ("bad", "ok")]
+    assert table[0]["bonds_broken"] == first.rows[0]["bonds_broken"] and table[0]["run_time_s"] > 0
+    assert "kept from an earlier batch: good" in report(second)
+    # a finished run made with other settings is never replaced silently: nothing runs, exit 2
+    changed = write_batch(folder, text.replace(f"frames = {FRAMES}", "frames = 2"))
+    with pytest.raises(SceneError, match=r"runs\[0\]: .*good\.mp4 holds a finished recording made by another command"):
+        run_batch(load_batch(changed, out=out), jobs=1, progress=False)
+    assert [p.stat().st_mtime_ns for p in good] == stamps
 
 
 def test_sweep_expands_into_named_runs(folder):

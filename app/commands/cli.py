@@ -1,11 +1,11 @@
 """`shatterbox` command line: one entry point, one subcommand per way in.
 
     shatterbox run SCENE.toml [--frames N] [--arch ARCH] [--precision f32|f64] [--map IMG]
-                   [--set key=value ...] [--summary out.json] [--state out.npz] [--trajectory traj.npz]
+                   [--set key=value ...] [--summary out.json] [--state out.npz] [--trajectory traj.npz] [--overwrite]
     shatterbox record SCENE.toml [--frames N | --seconds S] [--fps F] [--size WxH] [--out OUT.mp4|.gif|DIR/]
                    [--color-mode MODE] [--camera-position X,Y,Z] [--camera-lookat X,Y,Z] [--fov DEG]
-                   [--debris|--no-debris] [--arch ...] [--precision ...] [--map IMG] [--set ...]
-    shatterbox batch BATCH.toml [--jobs N] [--out DIR] [--quiet]
+                   [--debris|--no-debris] [--arch ...] [--precision ...] [--map IMG] [--set ...] [--overwrite]
+    shatterbox batch BATCH.toml [--jobs N] [--out DIR] [--quiet] [--overwrite]
     shatterbox app [SCENE.toml] [--map IMG] [--size WxH] [--paused] [--out-dir DIR] [--maps-dir DIR]
                    [--status-file JSON] [--arch ...] [--precision ...] [--set ...]
 
@@ -14,6 +14,7 @@ colour mode of `app.render.colours.COLOR_MODES`. `app` opens the interactive san
 (`shatterbox app --help` lists its keys).
 
 Exit codes: 0 success, 2 bad input (scene file, flags), 1 a failure during the run, 130 Ctrl-C.
+No command replaces an existing output file unless given --overwrite (app/commands/outputs.py).
 """
 from __future__ import annotations
 
@@ -58,6 +59,12 @@ def _add_scene_args(p: argparse.ArgumentParser):
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
+def _add_overwrite_arg(p: argparse.ArgumentParser, what: str):
+    p.add_argument("--overwrite", action="store_true",
+                   help=f"replace {what} (default: keep it and write to the next free name, NAME-2.EXT, "
+                        f"saying so)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="shatterbox",
@@ -72,6 +79,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--state", metavar="OUT.npz", help="write the final state (elements, bonds, fragments)")
     run.add_argument("--trajectory", metavar="TRAJ.npz",
                      help="write positions and orientations of every element and ball at every frame")
+    _add_overwrite_arg(run, "an existing --summary, --state or --trajectory file")
     run.set_defaults(handler=_cmd_run)
 
     from app.commands.record import COLOR_MODES, parse_size, positive_float, vec3
@@ -102,6 +110,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="vertical field of view in degrees (camera.fov_deg)")
     rec.add_argument("--debris", action=argparse.BooleanOptionalAction, default=None,
                      help="fine debris on or off (debris.enabled; default: the scene's)")
+    _add_overwrite_arg(rec, "an existing video (or non-empty PNG folder) and its summary")
     rec.set_defaults(handler=_cmd_record)
 
     from app.commands.batch import positive_int
@@ -117,6 +126,9 @@ def build_parser() -> argparse.ArgumentParser:
     bat.add_argument("--out", metavar="DIR", default=None,
                      help="output folder (default: the batch file's out, else recordings/<batch name>/)")
     bat.add_argument("--quiet", action="store_true", help="no progress bar")
+    bat.add_argument("--overwrite", action="store_true",
+                     help="re-record every run, replacing what an earlier batch left in the output folder "
+                          "(default: keep the runs it finished with the same settings, record the others)")
     bat.set_defaults(handler=_cmd_batch)
 
     from app.sandbox.actions import help_text

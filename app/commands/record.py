@@ -13,6 +13,9 @@ plus the `video_*` keys, goes beside the video (`<out stem>.json`, or `summary.j
 
 An interrupted recording (Ctrl-C, or an error while simulating or rendering) still closes the
 writer, so the file plays with the frames done, and writes the summary with `"completed": false`.
+An earlier recording is never replaced: when the video or its summary exists (a PNG folder: is not
+empty), the next free name is used (`default-2.mp4` and `default-2.json`) and said on stdout;
+`--overwrite` replaces it.
 """
 from __future__ import annotations
 
@@ -28,6 +31,7 @@ from sim.measure.io import save_summary
 from sim.scene import SceneError
 from sim.scene.file import load_scene
 
+from app.commands.outputs import check_folder, claim
 from app.commands.run import apply_cli_overrides, build_simulation
 from app.render.video import FrameWriter
 from app.render.colours import COLOR_MODES  # noqa: F401  (Taichi-free: the CLI and the batch command take it from here)
@@ -114,13 +118,7 @@ def summary_path(kind: str, path: Path) -> Path:
 
 
 def _check_writable(kind: str, path: Path):
-    folder = path if kind == "png" else path.parent
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise SceneError(f"cannot create the output folder {str(folder)!r}: {exc.strerror or exc}", "--out") from None
-    if not folder.is_dir() or not os.access(folder, os.W_OK | os.X_OK):
-        raise SceneError(f"the output folder {str(folder)!r} is not writable", "--out")
+    check_folder(path if kind == "png" else path.parent, "--out")
     if kind != "png" and path.is_dir():
         raise SceneError(f"{str(path)!r} is a folder; give a file name or end it with '/' for PNG frames", "--out")
 
@@ -155,6 +153,8 @@ def record_scene(args, on_frame=None, viewer=None) -> int:
         raise SceneError(f"{frames} is out of range: must be >= 0", "--frames")
     if out is None:
         kind, out = "mp4", Path("recordings") / f"{scene.name}.mp4"
+    out = claim(out, getattr(args, "overwrite", False), getattr(args, "stdout", sys.stdout),
+                companions=lambda candidate: [summary_path(kind, candidate)])
     _check_writable(kind, out)
     size = tuple(args.size)
 

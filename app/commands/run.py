@@ -1,7 +1,9 @@
 """`shatterbox run`: headless simulation with a progress bar, writing summary, state, trajectory.
 
 Outputs are written even when the run is interrupted (Ctrl-C) or fails part-way: they then hold
-the frames done so far, and the summary says `"completed": false`.
+the frames done so far, and the summary says `"completed": false`. An output file that already
+exists is kept: the new one gets the next free name (`out-2.npz`, app/commands/outputs.py) unless
+`--overwrite` is given.
 """
 from __future__ import annotations
 
@@ -11,6 +13,8 @@ import time
 from sim.measure.io import TrajectoryRecorder, save_state, save_summary, summary_json
 from sim.scene import SceneError
 from sim.scene.file import load_scene
+
+from app.commands.outputs import check_file, claim
 
 
 def apply_cli_overrides(args) -> list[str]:
@@ -51,8 +55,9 @@ def run_scene(args) -> int:
     frames = scene.sim.frames if args.frames is None else args.frames
     if frames < 0:
         raise SceneError(f"{frames} is out of range: must be >= 0", "--frames")
+    outputs = claim_outputs(args)
     model, sim, build_s = build_simulation(scene, with_cells=False)
-    recorder = TrajectoryRecorder() if args.trajectory else None
+    recorder = TrajectoryRecorder() if outputs.get("trajectory") else None
     if recorder is not None:
         recorder.add(sim.state.to_numpy())
     completed, code = False, 0
@@ -77,12 +82,24 @@ def run_scene(args) -> int:
     snap = sim.snapshot()
     summary = sim.summary(snap)
     summary.update(completed=completed, build_time_s=build_s, scene_file=str(args.scene))
-    if args.summary:
-        save_summary(args.summary, summary)
+    if "summary" in outputs:
+        save_summary(outputs["summary"], summary)
     else:
         print(summary_json(summary), file=getattr(args, "stdout", sys.stdout))
-    if args.state:
-        save_state(args.state, model, snap, sim.initial_pos)
+    if "state" in outputs:
+        save_state(outputs["state"], model, snap, sim.initial_pos)
     if recorder is not None:
-        recorder.save(args.trajectory, model, snap)
+        recorder.save(outputs["trajectory"], model, snap)
     return code
+
+
+def claim_outputs(args) -> dict:
+    """{'summary' | 'state' | 'trajectory': the path to write} for the files asked for: each its own
+    path, or (an earlier file there, no --overwrite) the next free numbered name, said on stdout
+    (on stderr when stdout carries the summary JSON)."""
+    note = getattr(args, "stdout", sys.stdout) if args.summary else sys.stderr
+    outputs = {name: claim(getattr(args, name), getattr(args, "overwrite", False), note)
+               for name in ("summary", "state", "trajectory") if getattr(args, name)}
+    for name, path in outputs.items():  # now, not after a long run: a bad path is bad input (exit 2)
+        check_file(path, f"--{name}")
+    return outputs

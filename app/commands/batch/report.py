@@ -111,6 +111,8 @@ def report(result) -> str:
         if r.status != "ok":
             lines.append(f"  {r.status} run {r.run.name} (exit code {r.exit_code}, log {r.run.log}):")
             lines += [f"    | {line}" for line in r.error.splitlines()]
+    if result.kept:
+        lines.append(f"  kept from an earlier batch: {', '.join(run.name for run in result.kept)}")
     if result.not_started:
         lines.append(f"  not started: {', '.join(run.name for run in result.not_started)}")
     return "\n".join(lines)

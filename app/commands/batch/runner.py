@@ -6,6 +6,11 @@ Its video's last frame is saved as `<run>.final.png`, for the contact sheet. Eac
 SHATTERBOX_CPU_THREADS (and lavapipe's LP_NUM_THREADS) = cpu_count // jobs. A failed run is reported
 with its log's tail, and the others go on. Ctrl-C stops the running runs (they close their videos)
 and starts no more; the table and the contact sheet are still written for the runs done.
+
+Resuming: a batch run again into the same folder keeps every run an earlier batch finished with the
+same command (its log's first line), and records only the others, so an interrupted batch picks up
+where it stopped. A finished run made with another command is never replaced silently: the batch
+stops before running anything (exit 2) unless `--overwrite` says to re-record every run.
 """
 from __future__ import annotations
 
@@ -44,10 +49,11 @@ class RunResult:
 @dataclass
 class BatchResult:
     batch: Batch
-    results: list                  # RunResult of every run started, in batch order
+    results: list                  # RunResult of every run started or kept, in batch order
     not_started: list              # BatchRun left when the batch was interrupted
     interrupted: bool
     wall_s: float
+    kept: list = field(default_factory=list)  # BatchRun an earlier batch had finished: not re-recorded
     table_csv: Optional[Path] = None
     table_json: Optional[Path] = None
     contact_sheet: Optional[Path] = None
@@ -74,20 +80,26 @@ class _Job:
 def batch_command(args) -> int:
     """`shatterbox batch BATCH.toml [--jobs N] [--out DIR] [--quiet]`; returns the exit code."""
     batch = load_batch(args.batch, out=args.out)
-    result = run_batch(batch, jobs=args.jobs, progress=not args.quiet)
+    result = run_batch(batch, jobs=args.jobs, progress=not args.quiet, overwrite=args.overwrite)
     print(report(result), file=sys.stderr)
     return result.exit_code
 
 
-def run_batch(batch: Batch, jobs: int = 1, progress: bool = True) -> BatchResult:
-    """Record every run (`jobs` at once), then write the table and the contact sheet."""
+def run_batch(batch: Batch, jobs: int = 1, progress: bool = True, overwrite: bool = False) -> BatchResult:
+    """Record every run (`jobs` at once) but those an earlier batch finished in the same folder
+    (all of them with `overwrite`), then write the table and the contact sheet."""
     from tqdm import tqdm
 
     if jobs < 1:
         raise ValueError(f"jobs must be >= 1, got {jobs}")
     _make_out_dir(batch)
+    done = [] if overwrite else _finished_earlier(batch)
+    kept = [r.run for r in done]
+    if kept:
+        print(f"shatterbox: keeping {len(kept)} run(s) an earlier batch finished in {batch.out} "
+              f"(--overwrite re-records them): {', '.join(run.name for run in kept)}", file=sys.stderr)
     env = _job_env(jobs)
-    pending, running, done = list(batch.runs), [], []
+    pending, running = [run for run in batch.runs if all(run is not k for k in kept)], []
     interrupted = False
     t0 = time.perf_counter()
     bar = tqdm(total=len(pending), unit="run", desc=f"batch {batch.name}", file=sys.stderr,
@@ -116,9 +128,54 @@ def run_batch(batch: Batch, jobs: int = 1, progress: bool = True) -> BatchResult
             bar.close()
     order = {id(run): i for i, run in enumerate(batch.runs)}
     done.sort(key=lambda r: order[id(r.run)])
-    result = BatchResult(batch, done, pending, interrupted, time.perf_counter() - t0)
+    result = BatchResult(batch, done, pending, interrupted, time.perf_counter() - t0, kept=kept)
     write_outputs(result)
     return result
+
+
+def _finished_earlier(batch: Batch) -> list:
+    """RunResult of each run whose video and completed summary an earlier batch left in the folder
+    with this very command; SceneError (exit 2) for a finished run made with another command."""
+    rows = {}
+    try:  # the earlier table, for the runs' times
+        rows = {row["run"]: row for row in json.loads((batch.out / "summary.json").read_text(encoding="utf-8"))}
+    except (OSError, ValueError, TypeError, KeyError):
+        pass
+    kept = []
+    for run in batch.runs:
+        summary = _read_summary(run)
+        if summary is None or not summary.get("completed") or not run.video.exists():
+            continue  # not finished: recorded again
+        logged = _logged_command(run)
+        if logged != command_line(run):
+            raise SceneError(f"{run.video} holds a finished recording made by another command "
+                             f"({logged or 'no log'}), not this run's; give --overwrite to replace it, or "
+                             f"another --out", batch.source, run.key)
+        if not run.final_frame.is_file():
+            _save_final_frame(run)
+        wall_s = rows.get(run.name, {}).get("run_time_s") or 0.0
+        kept.append(RunResult(run, "ok", 0, "", summary, float(wall_s)))
+    return kept
+
+
+def command_line(run: BatchRun) -> str:
+    """The run's command as its log's first line gives it."""
+    return "shatterbox " + " ".join(_quote(a) for a in run.record_argv())
+
+
+def _logged_command(run: BatchRun) -> Optional[str]:
+    try:
+        with open(run.log, encoding="utf-8", errors="replace") as f:
+            return f.readline().rstrip("\n")
+    except OSError:
+        return None
+
+
+def _read_summary(run: BatchRun) -> Optional[dict]:
+    try:
+        return json.loads(run.summary.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
 
 
 @contextlib.contextmanager
@@ -166,7 +223,7 @@ def _start(run: BatchRun, env: dict) -> _Job:
         stale.unlink(missing_ok=True)
     log = open(run.log, "w", encoding="utf-8")
     command = [sys.executable, "-m", "app", *run.record_argv()]
-    log.write("shatterbox " + " ".join(_quote(a) for a in command[3:]) + "\n")
+    log.write(command_line(run) + "\n")
     log.flush()
     # a session of its own: Ctrl-C reaches the batch only, which then stops each run once
     proc = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
@@ -195,12 +252,7 @@ def _finish(job: _Job, interrupted: bool = False) -> RunResult:
     job.log.close()
     code = job.proc.returncode
     _save_final_frame(job.run)
-    summary = None
-    if job.run.summary.is_file():
-        try:
-            summary = json.loads(job.run.summary.read_text(encoding="utf-8"))
-        except (OSError, ValueError):
-            summary = None
+    summary = _read_summary(job.run)
     if code == 0 and summary is not None and summary.get("completed"):
         status = "ok"
     else:

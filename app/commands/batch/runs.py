@@ -67,8 +67,9 @@ class BatchRun:
         return f"{self.video}/" if self.setting("format") == "png" else str(self.video)
 
     def record_argv(self) -> list[str]:
-        """The `shatterbox record` arguments of this run."""
-        argv = ["record", str(self.scene), "--out", self._video_arg(), "--quiet"]
+        """The `shatterbox record` arguments of this run (--overwrite: the batch decides what its
+        folder keeps, and a run it starts replaces that run's unfinished attempt)."""
+        argv = ["record", str(self.scene), "--out", self._video_arg(), "--quiet", "--overwrite"]
         for name, f in key_fields(RecordSettings).items():
             value = self.setting(name)
             if value is not None and f.metadata["flag"]:
