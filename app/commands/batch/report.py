@@ -1,12 +1,16 @@
 """What a finished batch writes and prints: `summary.csv` and `summary.json` (one row per run started:
-`TABLE_COLUMNS` around the run's parameters), `contact_sheet.png`, and the closing report text."""
+`TABLE_COLUMNS` around the run's parameters; each written whole, so an interrupted write leaves the
+previous table), `contact_sheet.png`, and the closing report text."""
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 from pathlib import Path
 from typing import Optional
+
+from sim.measure.io import write_atomically
 
 from app.commands.batch.spec import PATH_KEYS, display, toml_value
 
@@ -43,15 +47,13 @@ def write_outputs(result):
     """summary.csv, summary.json and contact_sheet.png in the batch's out folder (a BatchResult's)."""
     out = result.batch.out
     result.rows = table_rows(result)
-    result.table_json = out / "summary.json"
-    result.table_json.write_text(json.dumps(result.rows, indent=2, allow_nan=False, default=str) + "\n",
-                                 encoding="utf-8")
-    result.table_csv = out / "summary.csv"
-    with open(result.table_csv, "w", newline="", encoding="utf-8") as f:
-        columns = list(result.rows[0]) if result.rows else ["run", "status"]
-        writer = csv.DictWriter(f, fieldnames=columns)
-        writer.writeheader()
-        writer.writerows({k: _csv_value(v) for k, v in row.items()} for row in result.rows)
+    text = json.dumps(result.rows, indent=2, allow_nan=False, default=str) + "\n"
+    result.table_json = write_atomically(out / "summary.json", lambda f: f.write(text.encode("utf-8")))
+    table = io.StringIO(newline="")
+    writer = csv.DictWriter(table, fieldnames=list(result.rows[0]) if result.rows else ["run", "status"])
+    writer.writeheader()
+    writer.writerows({k: _csv_value(v) for k, v in row.items()} for row in result.rows)
+    result.table_csv = write_atomically(out / "summary.csv", lambda f: f.write(table.getvalue().encode("utf-8")))
     result.contact_sheet = _write_contact_sheet(result, out / "contact_sheet.png")
 
 
