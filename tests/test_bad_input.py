@@ -1,5 +1,5 @@
-"""Generated bad input (hypothesis): scene files, --set values, shot lists and brittleness maps, fed
-to `shatterbox run` / `record` in-process and to the app's map loading.
+"""Generated bad input (hypothesis, 650 examples): scene files, --set values, shot lists and
+brittleness maps, fed to `shatterbox run` / `record` in-process and to the app's map loading.
 
 Every bad input must end in one line on stderr naming the file and the key, exit code 2, no
 traceback and no output file; the app must say so in its panel and keep running. The build is
@@ -30,7 +30,7 @@ from sim.scene.spec import Shot
 # derandomize: the same examples on every run, so the suite cannot pass once and fail the next time
 FAST = dict(deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 SCENE_EXAMPLES, CROSS_EXAMPLES, SYNTAX_EXAMPLES, OVERRIDE_EXAMPLES, OVERRIDE_TEXT_EXAMPLES, SHOT_EXAMPLES, MAP_EXAMPLES = \
-    200, 50, 40, 150, 40, 80, 70
+    200, 50, 40, 150, 60, 80, 70
 
 WALL = {  # a small valid wall scene; every example breaks one thing in it
     "name": "fuzz",
@@ -156,6 +156,7 @@ def bad_value(f):
                      st.lists(good_entry, min_size=1, max_size=2).map(lambda es: es + [["x"] * width if width > 1 else "x"]))
 
 
+SECTION_KEYS = {section: {f.name for f in dataclasses.fields(cls)} for section, cls in SECTIONS.items()}
 FIELDS = [(section, f) for section, cls in SECTIONS.items() for f in dataclasses.fields(cls)
           if (section, f.name) not in NOT_FUZZED]
 FIELDS += [("shots[0]", f) for f in dataclasses.fields(Shot)]
@@ -178,7 +179,7 @@ def bad_scene(draw):
     data = base(section)
     table = data["shots"][0] if section == "shots[0]" else data.setdefault(section, {})
     if what == "unknown key":
-        names = {g.name for g in dataclasses.fields(Shot if section == "shots[0]" else SECTIONS[section])}
+        names = {g.name for g in dataclasses.fields(Shot)} if section == "shots[0]" else SECTION_KEYS[section]
         key = draw(words.filter(lambda w: w not in names))
         table[key] = draw(st.integers(0, 5))
         return data, f"{section}.{key}"
@@ -311,6 +312,10 @@ BAD_OVERRIDES = st.one_of(
     words.map(lambda w: (f"shots[{w}].radius_m=0.1", ["--set", f"shots[{w}]", "whole number"])),
     st.sampled_from(list(SECTIONS)).map(lambda s: (f"{s}=3", ["{scene}", s, "must be a table"])),
     st.sampled_from(["sim.frames", "wall.elements"]).map(lambda k: (f"{k}.x=1", ["--set", k.split(".")[1], "not a section"])),
+    st.tuples(st.sampled_from(list(SECTIONS)), words).filter(lambda sk: sk[1] not in SECTION_KEYS[sk[0]]).map(
+        lambda sk: (f"{sk[0]}.{sk[1]}=1", ["{scene}", f"{sk[0]}.{sk[1]}: unknown key"])),
+    words.filter(lambda w: w not in SECTIONS and w not in ("shots", "name")).map(
+        lambda w: (f"{w}.x=1", ["{scene}", f"{w}: unknown section"])),
 )
 
 
