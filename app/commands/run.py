@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import sys
 import time
+from pathlib import Path
 
 from sim.measure.io import TrajectoryRecorder, save_state, save_summary, summary_json
 from sim.scene import SceneError
@@ -57,7 +58,11 @@ def run_scene(args) -> int:
         raise SceneError(f"{frames} is out of range: must be >= 0", "--frames")
     outputs = claim_outputs(args)
     model, sim, build_s = build_simulation(scene, with_cells=False)
-    recorder = TrajectoryRecorder() if outputs.get("trajectory") else None
+    # spooled beside the output, so a big wall's frames stream to that disk, not to memory
+    recorder = None
+    if outputs.get("trajectory"):
+        Path(outputs["trajectory"]).parent.mkdir(parents=True, exist_ok=True)
+        recorder = TrajectoryRecorder(Path(outputs["trajectory"]).parent)
     if recorder is not None:
         recorder.add(sim.state.to_numpy())
     completed, code = False, 0

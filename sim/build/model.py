@@ -68,7 +68,8 @@ def _wall_elements(scene: Scene):
     # centres stay inside the wall; the bottom is raised by r so the wall rests on the floor
     # without any initial floor penetration
     centre_lo = box_lo + np.array([0.0, r, 0.0])
-    packing = pack_box(w.elements, r, centre_lo, box_hi, seed=scene.sim.seed, max_iterations=w.packing_iterations)
+    packing = pack_box(w.elements, r, centre_lo, box_hi, seed=scene.sim.seed, max_iterations=w.packing_iterations,
+                       method=w.packing)
     pos = packing.positions
     if w.spatial_order:
         pos = pos[spatial_order(pos, 2.0 * r)]

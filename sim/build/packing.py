@@ -25,8 +25,14 @@ class PackingResult:
         return len(self.positions)
 
 
+STRATIFIED_ABOVE = 16384   # auto packing: elements beyond which the stratified packing is used
+STRATIFIED_PUSH = 1.5      # stratified packing: each overlapping pair is pushed apart by this x its overlap
+RELAX_PUSH = 1.05          # relaxed packing: a tiny over-relaxation so the sweep converges rather than creeping
+LIST_SKIN = 0.5            # stratified packing: candidate pairs reach this x 2r beyond contact
+
+
 def pack_box(count: int, radius: float, centre_lo, centre_hi, seed: int, max_iterations: int = 2000,
-             tolerance: float = 1e-9) -> PackingResult:
+             tolerance: float = 1e-9, method: str = "auto") -> PackingResult:
     """Pack `count` spheres of `radius` with centres in the box [centre_lo, centre_hi], no overlap.
 
     The paper keeps the *centres* inside the object (a sphere may stick out of a face by up to r;
@@ -34,36 +40,32 @@ def pack_box(count: int, radius: float, centre_lo, centre_hi, seed: int, max_ite
     whole spheres inside would not even fit the paper's 2048 elements of r = 0.017 m into its
     0.08 m deep wall.
 
-    Each sweep moves every overlapping pair apart along its centre line by half the overlap each
-    (plus a tiny over-relaxation so the sweep converges rather than creeping), then clamps centres
-    into the box. If the box is too full to converge, the most-overlapped elements are removed
-    and the count actually achieved is reported.
+    Each sweep moves every overlapping pair apart along its centre line, then clamps centres into
+    the box. `method`:
+    - "relax": centres drawn uniformly, each pair pushed by half its overlap x 1.05, until no two
+      overlap: ~600 sweeps, a jammed packing (nearly every element touches a neighbour);
+    - "stratified": one uniform centre in each of `count` cells of a grid, pairs pushed by 1.5 x
+      their overlap, only the pairs near an element that moved: ~150 sweeps and 10-20x faster at
+      10^5 elements, a little looser (neighbours 0.7 % further apart on average, 1 % more bonds;
+      BENCHMARKS.md, Big walls);
+    - "auto": relax up to STRATIFIED_ABOVE elements, stratified beyond.
+    If the box is too full to converge, the most-overlapped elements are removed and the count
+    actually achieved is reported.
     """
     lo = np.asarray(centre_lo, dtype=np.float64)
     hi = np.asarray(centre_hi, dtype=np.float64)
     if np.any(hi < lo):
         raise ValueError(f"empty packing box {centre_lo}..{centre_hi}")
+    if method == "auto":
+        method = "stratified" if count > STRATIFIED_ABOVE else "relax"
     rng = np.random.default_rng(seed)
-    pos = lo + rng.random((count, 3)) * (hi - lo)
-    diameter = 2.0 * radius
-    target = diameter * (1.0 - tolerance)
-    iteration = 0
-    for iteration in range(1, max_iterations + 1):
-        pairs = cKDTree(pos).query_pairs(target, output_type="ndarray")
-        if len(pairs) == 0:
-            break
-        d = pos[pairs[:, 1]] - pos[pairs[:, 0]]
-        dist = np.linalg.norm(d, axis=1)
-        # coincident centres get a seeded random direction instead of a division by zero
-        tiny = dist < 1e-12 * diameter
-        if np.any(tiny):
-            d[tiny] = rng.normal(size=(int(tiny.sum()), 3))
-            dist[tiny] = np.linalg.norm(d[tiny], axis=1)
-        push = (0.5 * 1.05 * (diameter - dist) / dist)[:, None] * d
-        delta = np.zeros_like(pos)
-        np.add.at(delta, pairs[:, 1], push)
-        np.add.at(delta, pairs[:, 0], -push)
-        pos = np.clip(pos + delta, lo, hi)
+    if method == "relax":
+        pos, iteration = _relax(lo + rng.random((count, 3)) * (hi - lo), radius, lo, hi, rng, max_iterations, tolerance)
+    elif method == "stratified":
+        pos, iteration = _relax_listed(_stratified(count, lo, hi, rng), radius, lo, hi, rng, max_iterations, tolerance)
+    else:
+        raise ValueError(f"unknown packing method {method!r}")
+    target = 2.0 * radius * (1.0 - tolerance)
     removed = 0
     pairs = cKDTree(pos).query_pairs(target, output_type="ndarray")
     while len(pairs):  # did not converge: drop the element in most overlaps, repeat
@@ -72,6 +74,78 @@ def pack_box(count: int, radius: float, centre_lo, centre_hi, seed: int, max_ite
         removed += 1
         pairs = cKDTree(pos).query_pairs(target, output_type="ndarray")
     return PackingResult(pos, count, min_centre_distance(pos), iteration, removed)
+
+
+def _pushes(pos, pairs, diameter, factor, rng):
+    """Displacement of every element that pushes each listed overlapping pair apart by factor/2 x
+    its overlap each; coincident centres get a seeded random direction instead of a division by zero."""
+    d = pos[pairs[:, 1]] - pos[pairs[:, 0]]
+    dist = np.linalg.norm(d, axis=1)
+    tiny = dist < 1e-12 * diameter
+    if np.any(tiny):
+        d[tiny] = rng.normal(size=(int(tiny.sum()), 3))
+        dist[tiny] = np.linalg.norm(d[tiny], axis=1)
+    return (0.5 * factor * (diameter - dist) / dist)[:, None] * d
+
+
+def _relax(pos, radius, lo, hi, rng, max_iterations, tolerance):
+    diameter = 2.0 * radius
+    target = diameter * (1.0 - tolerance)
+    iteration = 0
+    for iteration in range(1, max_iterations + 1):
+        pairs = cKDTree(pos).query_pairs(target, output_type="ndarray")
+        if len(pairs) == 0:
+            break
+        push = _pushes(pos, pairs, diameter, RELAX_PUSH, rng)
+        delta = np.zeros_like(pos)
+        np.add.at(delta, pairs[:, 1], push)
+        np.add.at(delta, pairs[:, 0], -push)
+        pos = np.clip(pos + delta, lo, hi)
+    return pos, iteration
+
+
+def _stratified(count, lo, hi, rng):
+    """`count` centres, each uniform in its own cell of a grid of at least `count` near-cubic
+    cells (the cells taken at random): no Poisson clumps for the sweeps to undo."""
+    extent = np.maximum(hi - lo, 0.0)
+    cell = (np.prod(np.maximum(extent, 1e-12)) / count) ** (1.0 / 3.0)
+    grid = np.maximum(1, np.floor(extent / cell)).astype(np.int64)
+    while np.prod(grid) < count:
+        grid[np.argmax(extent / grid)] += 1
+    cells = rng.choice(int(np.prod(grid)), count, replace=False)
+    index = np.stack(np.unravel_index(cells, grid), axis=1)
+    return lo + (index + rng.random((count, 3))) * (extent / grid)
+
+
+def _relax_listed(pos, radius, lo, hi, rng, max_iterations, tolerance):
+    """The sweeps on a list of candidate pairs (within 2r + skin), rebuilt once an element has
+    moved half the skin; a sweep only measures the pairs with an end that moved in the last one
+    (no other pair can have come closer)."""
+    diameter = 2.0 * radius
+    target2 = (diameter * (1.0 - tolerance)) ** 2
+    skin = LIST_SKIN * diameter
+    count, candidates, iteration = len(pos), None, 0
+    moved = np.ones(count, dtype=bool)
+    for iteration in range(1, max_iterations + 1):
+        if candidates is None:
+            reference = pos.copy()
+            candidates = cKDTree(pos).query_pairs(diameter + skin, output_type="ndarray")
+            moved[:] = True
+        pairs = candidates[moved[candidates[:, 0]] | moved[candidates[:, 1]]]
+        d = pos[pairs[:, 1]] - pos[pairs[:, 0]]
+        pairs = pairs[np.einsum("ij,ij->i", d, d) < target2]
+        if len(pairs) == 0:
+            break
+        push = _pushes(pos, pairs, diameter, STRATIFIED_PUSH, rng)
+        moved = np.zeros(count, dtype=bool)
+        moved[pairs.ravel()] = True
+        delta = np.stack([np.bincount(pairs[:, 1], push[:, k], count) - np.bincount(pairs[:, 0], push[:, k], count)
+                          for k in range(3)], axis=1)
+        pos[moved] = np.clip(pos[moved] + delta[moved], lo, hi)
+        drift = pos[moved] - reference[moved]
+        if np.einsum("ij,ij->i", drift, drift).max() > (0.5 * skin) ** 2:
+            candidates = None
+    return pos, iteration
 
 
 def min_centre_distance(pos: np.ndarray) -> float:

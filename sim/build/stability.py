@@ -5,8 +5,8 @@ largest eigenvalue of M^-1/2 K M^-1/2. The bound here is built from three parts:
 
 - the bonded network, exactly: the largest eigenvalue of the mass-weighted stiffness of every gap
   spring (with its lever arms, so rotation and translation couple as they do in the kernel), twist
-  spring and anchor, at the packing, by Lanczos iteration (scipy's eigsh on a matrix-free operator:
-  O(bonds) memory, so a million-bond wall costs seconds, not a dense matrix);
+  spring and anchor, at the packing, by Lanczos iteration (scipy's eigsh on the block-sparse
+  stiffness of sim/build/stiffness.py: O(bonds) memory, never a dense matrix);
 - contacts, which come and go, as an upper bound: every element pressed by up to 12 neighbours,
   a ball and the floor at once (Gershgorin), added to the bonds' eigenvalue (Weyl's inequality:
   lambda_max(A + B) <= lambda_max(A) + lambda_max(B));
@@ -32,30 +32,16 @@ GERSHGORIN_ONLY_ABOVE = 2_000_000  # bonds: beyond this the per-element Gershgor
 
 
 def _bond_operator(model, inv_sqrt_mass, inv_sqrt_inertia):
-    """y = D K D x for the bonded network, D = M^-1/2 (6 dof per element: translation, rotation)."""
+    """y = D K D x for the bonded network, D = M^-1/2 (6 dof per element: translation, rotation),
+    K assembled once as 6 x 6 blocks (sim/build/stiffness.py): one sparse product per Lanczos step."""
     import scipy.sparse.linalg as sla
-    mat = model.scene.material
-    kb, kt = mat.bond_stiffness_n_m, mat.bond_twist_stiffness_n_m_rad
-    a, b = model.bond_pairs[:, 0], model.bond_pairs[:, 1]
-    ra, rb = model.bond_attach[:, 0], model.bond_attach[:, 1]
-    axis = ra / np.linalg.norm(ra, axis=1, keepdims=True)
+    from sim.build.stiffness import bonded_stiffness
     n = model.n_elements
-    anchored = np.zeros(n)
-    anchored[model.anchor_elem] = kb
-
-    def scatter(index, values):
-        return np.stack([np.bincount(index, values[:, k], minlength=n) for k in range(3)], axis=1)
+    scale = np.concatenate([np.repeat(inv_sqrt_mass[:, None], 3, 1), np.repeat(inv_sqrt_inertia[:, None], 3, 1)], 1).ravel()
+    stiffness = bonded_stiffness(model)
 
     def matvec(x):
-        x = np.asarray(x).reshape(n, 6)
-        u, th = x[:, :3] * inv_sqrt_mass[:, None], x[:, 3:] * inv_sqrt_inertia[:, None]
-        # the gap's change (J x) and the spring forces back through J^T
-        gap = u[b] - u[a] + np.cross(ra, th[a]) - np.cross(rb, th[b])
-        f = kb * gap
-        twist = kt * np.einsum("ij,ij->i", axis, th[b] - th[a])[:, None] * axis
-        force = scatter(b, f) - scatter(a, f) + anchored[:, None] * u
-        torque = scatter(a, -np.cross(ra, f) - twist) + scatter(b, np.cross(rb, f) + twist)
-        return np.concatenate([force * inv_sqrt_mass[:, None], torque * inv_sqrt_inertia[:, None]], axis=1).ravel()
+        return scale * (stiffness @ (scale * np.asarray(x).ravel()))
 
     return sla.LinearOperator((6 * n, 6 * n), matvec=matvec, dtype=np.float64)
 

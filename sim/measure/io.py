@@ -40,32 +40,75 @@ def save_npz(path, arrays: dict) -> Path:
     def write(f):
         with zipfile.ZipFile(f, "w", compression=zipfile.ZIP_DEFLATED) as archive:
             for name, value in arrays.items():
-                entry = zipfile.ZipInfo(f"{name}.npy", date_time=_ZIP_EPOCH)
-                entry.compress_type = zipfile.ZIP_DEFLATED
-                with archive.open(entry, "w", force_zip64=True) as member:
+                with _member(archive, name) as member:
                     np.lib.format.write_array(member, np.asanyarray(value), allow_pickle=False)
     return write_atomically(path, write)
 
 
 class TrajectoryRecorder:
-    """Collects element and ball poses once per frame; `save` writes them to one .npz."""
+    """Element and ball poses once per frame, streamed to spool files as they come (memory stays
+    flat in the number of frames: a 10^5-element wall is 2.8 MB a frame); `save` writes them as one
+    .npz of stacked arrays, (frames, ...) per key, copying each spool into its member in chunks."""
 
-    def __init__(self):
-        self.frames = {"time_s": [], "elem_pos": [], "elem_quat": [], "ball_pos": [], "ball_quat": [], "ball_active": []}
+    KEYS = ("time_s", "elem_pos", "elem_quat", "ball_pos", "ball_quat", "ball_active")
+
+    def __init__(self, spool_dir=None):
+        self._dir = tempfile.TemporaryDirectory(prefix=".trajectory-", dir=spool_dir)
+        self._files = {key: open(os.path.join(self._dir.name, key), "wb") for key in self.KEYS}
+        self._frame = {}  # key -> (dtype, per-frame shape), from the first frame
+        self._count = 0
 
     def add(self, snap: dict):
-        for key in self.frames:
-            value = snap[key]
-            self.frames[key].append(np.float32(value) if key == "time_s" else
-                                    value.astype(np.float32) if value.dtype.kind == "f" else value.copy())
+        for key in self.KEYS:
+            value = np.asarray(snap[key])
+            value = value.astype(np.float32) if value.dtype.kind == "f" else value
+            if key not in self._frame:
+                self._frame[key] = (value.dtype, value.shape)
+            elif (value.dtype, value.shape) != self._frame[key]:
+                raise ValueError(f"trajectory frame {self._count}: {key} changed from {self._frame[key]} to "
+                                 f"{(value.dtype, value.shape)}")
+            self._files[key].write(np.ascontiguousarray(value).tobytes())
+        self._count += 1
 
     def __len__(self):
-        return len(self.frames["time_s"])
+        return self._count
 
     def save(self, path, model, snap: dict):
-        arrays = {k: np.stack(v) for k, v in self.frames.items()}
-        save_npz(path, dict(arrays, ball_radius=snap["ball_radius"].astype(np.float32),
-                            elem_radius=np.float32(model.elem_radius), bond_pairs=model.bond_pairs.astype(np.int32)))
+        extra = {"ball_radius": snap["ball_radius"].astype(np.float32), "elem_radius": np.float32(model.elem_radius),
+                 "bond_pairs": model.bond_pairs.astype(np.int32)}
+        for f in self._files.values():
+            f.flush()
+
+        def write(f):
+            with zipfile.ZipFile(f, "w", compression=zipfile.ZIP_DEFLATED) as archive:
+                for key in self.KEYS:
+                    dtype, shape = self._frame.get(key, (np.dtype(np.float32), ()))
+                    with _member(archive, key) as member:
+                        np.lib.format.write_array_header_2_0(member, {
+                            "descr": np.lib.format.dtype_to_descr(dtype), "fortran_order": False,
+                            "shape": (self._count,) + tuple(shape)})
+                        with open(self._files[key].name, "rb") as spool:
+                            while chunk := spool.read(1 << 24):
+                                member.write(chunk)
+                for key, value in extra.items():
+                    with _member(archive, key) as member:
+                        np.lib.format.write_array(member, np.asanyarray(value), allow_pickle=False)
+        written = write_atomically(path, write)
+        self.close()
+        return written
+
+    def close(self):
+        """Remove the spool files (done by `save`, and when the recorder is collected)."""
+        for f in self._files.values():
+            f.close()
+        self._dir.cleanup()
+
+
+def _member(archive, name):
+    """A deflated .npy member without a time stamp (same bytes for the same arrays)."""
+    entry = zipfile.ZipInfo(f"{name}.npy", date_time=_ZIP_EPOCH)
+    entry.compress_type = zipfile.ZIP_DEFLATED
+    return archive.open(entry, "w", force_zip64=True)
 
 
 def save_state(path, model, snap: dict, initial_pos=None):

@@ -1,0 +1,119 @@
+"""What makes big walls build fast gives the same answers: tiled Delaunay, stratified packing, the
+block stiffness matrix, the multigrid equilibrium and the streamed trajectory."""
+import math
+
+import numpy as np
+import pytest
+
+from sim.build.bonds import delaunay_edges, tiled_delaunay_edges
+from sim.build.model import build_model
+from sim.build.packing import pack_box
+from sim.build.stiffness import bonded_stiffness, skew
+from sim.measure.io import TrajectoryRecorder
+from sim.scene.spec import Scene, SimSpec, WallSpec
+from sim.step.equilibrium import static_equilibrium
+
+R = 0.017
+
+
+def wall_box(n):
+    side = math.sqrt(n / 2048.0)
+    lo = np.array([-side / 2, R, -0.04])
+    return lo, np.array([side / 2, side, 0.04])
+
+
+@pytest.fixture(scope="module")
+def packed_8k():
+    lo, hi = wall_box(8192)
+    return pack_box(8192, R, lo, hi, seed=3, method="stratified")
+
+
+def test_stratified_packing_has_no_overlap_and_is_deterministic(packed_8k):
+    lo, hi = wall_box(8192)
+    assert packed_8k.achieved == 8192 and packed_8k.removed == 0
+    assert packed_8k.min_distance >= 2 * R * (1 - 1e-8)
+    assert np.all(packed_8k.positions >= lo) and np.all(packed_8k.positions <= hi)
+    assert packed_8k.iterations < 400  # the relaxed packing needs ~600 sweeps
+    again = pack_box(8192, R, lo, hi, seed=3, method="stratified")
+    assert np.array_equal(again.positions, packed_8k.positions)
+
+
+def test_auto_packing_keeps_the_relaxed_one_for_the_papers_wall():
+    lo, hi = wall_box(2048)
+    a = pack_box(2048, R, lo, hi, seed=1)
+    b = pack_box(2048, R, lo, hi, seed=1, method="relax")
+    assert np.array_equal(a.positions, b.positions)
+
+
+def test_tiled_delaunay_gives_the_same_short_edges_as_one_piece(packed_8k):
+    pos = packed_8k.positions
+    whole = delaunay_edges(pos)
+    tiled = tiled_delaunay_edges(pos, halo=8 * R, tile_elements=1024)  # 8 tiles
+
+    def short(e):
+        return e[np.linalg.norm(pos[e[:, 1]] - pos[e[:, 0]], axis=1) <= 4 * R]
+    assert np.array_equal(short(whole), short(tiled))
+    assert len(short(whole)) > 6 * 8192  # ~12 bonds per element: a real network, not an empty one
+
+
+def small_model():
+    return build_model(Scene(wall=WallSpec(size_m=(0.3, 0.3, 0.08), elements=180), sim=SimSpec(dt_s=2e-5)),
+                       with_cells=False)
+
+
+def test_block_stiffness_equals_the_bonds_energy_hessian():
+    """x^T K x = sum of k |J x|^2 + k_t (twist)^2 + anchors k |u|^2, for random x."""
+    model = small_model()
+    mat = model.scene.material
+    K = bonded_stiffness(model)
+    a, b = model.bond_pairs.T
+    ra, rb = model.bond_attach[:, 0], model.bond_attach[:, 1]
+    axis = ra / np.linalg.norm(ra, axis=1, keepdims=True)
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        x = rng.standard_normal(6 * model.n_elements)
+        u, th = x.reshape(-1, 6)[:, :3], x.reshape(-1, 6)[:, 3:]
+        gap = u[b] - u[a] + np.cross(th[b], rb) - np.cross(th[a], ra)
+        twist = np.einsum("ij,ij->i", th[b] - th[a], axis)
+        energy2 = mat.bond_stiffness_n_m * (gap ** 2).sum() + mat.bond_twist_stiffness_n_m_rad * (twist ** 2).sum() \
+            + mat.bond_stiffness_n_m * (u[model.anchor_elem] ** 2).sum()
+        assert x @ (K @ x) == pytest.approx(energy2, rel=1e-10)
+    assert abs(K - K.T).max() == 0.0
+    assert np.allclose(skew(np.array([[1.0, 2.0, 3.0]]))[0] @ [4.0, 5.0, 6.0], np.cross([1, 2, 3], [4, 5, 6]))
+
+
+def test_multigrid_equilibrium_balances_the_weight():
+    model = small_model()
+    g = np.array([0.0, -9.81, 0.0])
+    u, theta = static_equilibrium(model, g)
+    q = np.concatenate([u, theta], axis=1).ravel()
+    load = np.zeros((model.n_elements, 6))
+    load[:, :3] = model.elem_mass[:, None] * g
+    residual = bonded_stiffness(model) @ q - load.ravel()
+    assert np.linalg.norm(residual) <= 1e-8 * np.linalg.norm(load)
+    # the anchors carry the whole weight
+    anchor_force = model.scene.material.bond_stiffness_n_m * u[model.anchor_elem].sum(axis=0)
+    assert anchor_force == pytest.approx(model.elem_mass.sum() * g, rel=1e-8, abs=1e-9)
+    assert u[:, 1].min() < 0  # it sags
+
+
+def test_trajectory_streams_to_disk_and_reads_back_stacked(tmp_path):
+    model = small_model()
+    rng = np.random.default_rng(1)
+    frames = [{"time_s": np.float64(i / 60), "elem_pos": rng.random((2000, 3)), "elem_quat": rng.random((2000, 4)),
+               "ball_pos": rng.random((2, 3)), "ball_quat": rng.random((2, 4)), "ball_active": np.array([1, 0], np.int32)}
+              for i in range(7)]
+    rec = TrajectoryRecorder(tmp_path)
+    for f in frames:
+        rec.add(f)
+    spool = [p for p in tmp_path.iterdir() if p.name.startswith(".trajectory-")]
+    # on disk as f32 (a frame, 24 kB, is more than the file buffer), not held in memory
+    assert len(spool) == 1 and (spool[0] / "elem_pos").stat().st_size >= 6 * 2000 * 3 * 4
+    rec.save(tmp_path / "t.npz", model, {"ball_radius": np.array([0.08, 0.05])})
+    assert not any(p.name.startswith(".trajectory-") for p in tmp_path.iterdir())  # spool removed
+    with np.load(tmp_path / "t.npz") as data:
+        assert data["elem_pos"].shape == (7, 2000, 3) and data["elem_pos"].dtype == np.float32
+        assert np.array_equal(data["elem_pos"], np.stack([f["elem_pos"] for f in frames]).astype(np.float32))
+        assert np.array_equal(data["time_s"], np.array([f["time_s"] for f in frames], dtype=np.float32))
+        assert np.array_equal(data["ball_active"], np.stack([f["ball_active"] for f in frames]))
+        assert data["bond_pairs"].shape == model.bond_pairs.shape
