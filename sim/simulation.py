@@ -48,6 +48,7 @@ class Simulation:
         from sim.step.solver import Structure
         from sim.step.workspace import acquire, bond_capacity
         scene = model.scene
+        setup_start = time.perf_counter()
         self.arch_requested = arch or scene.sim.arch
         self.precision = precision or scene.sim.precision
         bound = model.stable_dt_estimate()
@@ -76,9 +77,11 @@ class Simulation:
         self.grouping = None
         self.regroup()
         t0 = time.perf_counter()
-        self._settled_pose = settle(model, self.state, self.control, self.solver)
+        phases = dict(model.info.get("build_phases_s", {}), setup=t0 - setup_start)
+        self._settled_pose = settle(model, self.state, self.control, self.solver, phases)
         self._sync()
         self.settle_time_s = time.perf_counter() - t0 if self._settled_pose is not None else 0.0
+        self.build_phases_s = phases  # seconds per part of getting ready to step (summary's build_phases_s)
         self._debris = None
         self.enable_debris(scene.debris.enabled)
         self.fastest_launch_m_s = max([float(np.linalg.norm(shot.velocity_m_s)) for shot in scene.shots] + [0.0])
@@ -384,6 +387,7 @@ class Simulation:
             "sim_time_s": self.time_s,
             "wall_time_s": self.wall_time_s,
             "settle_time_s": self.settle_time_s,
+            "build_phases_s": self.build_phases_s,
             "element_steps_per_s": md.n_elements * steps / self.wall_time_s if self.wall_time_s > 0 else 0.0,
             "kinetic_energy_j": e["kinetic_j"],
             "energy_j": e,

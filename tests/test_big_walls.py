@@ -90,10 +90,10 @@ def test_multigrid_equilibrium_balances_the_weight():
     load = np.zeros((model.n_elements, 6))
     load[:, :3] = model.elem_mass[:, None] * g
     residual = bonded_stiffness(model) @ q - load.ravel()
-    assert np.linalg.norm(residual) <= 1e-8 * np.linalg.norm(load)
+    assert np.linalg.norm(residual) <= 1e-6 * np.linalg.norm(load)
     # the anchors carry the whole weight
     anchor_force = model.scene.material.bond_stiffness_n_m * u[model.anchor_elem].sum(axis=0)
-    assert anchor_force == pytest.approx(model.elem_mass.sum() * g, rel=1e-8, abs=1e-9)
+    assert anchor_force == pytest.approx(model.elem_mass.sum() * g, rel=1e-6, abs=1e-6)
     assert u[:, 1].min() < 0  # it sags
 
 

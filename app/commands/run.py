@@ -34,6 +34,9 @@ def apply_cli_overrides(args) -> list[str]:
     return overrides
 
 
+SLOW_BUILD_S = 10.0  # builds longer than this report their phases on stderr
+
+
 def build_simulation(scene, with_cells: bool = False):
     """Build the model and its Simulation (warning on stderr about elements that did not fit):
     (model, sim, build seconds). Shared by run and record."""
@@ -46,7 +49,12 @@ def build_simulation(scene, with_cells: bool = False):
         print(f"shatterbox: warning: only {model.n_elements} of {model.packing.requested} elements fit "
               f"without overlap", file=sys.stderr)
     sim = Simulation(model)  # refuses a time step above the stability bound (SceneError: exit 2)
-    return model, sim, time.perf_counter() - t0
+    build_s = time.perf_counter() - t0
+    if build_s > SLOW_BUILD_S:  # a big wall: say where the wait went
+        parts = ", ".join(f"{name} {seconds:.1f} s" for name, seconds in sim.build_phases_s.items() if seconds >= 0.1)
+        print(f"shatterbox: {model.n_elements} elements, {model.n_bonds} bonds ready in {build_s:.1f} s ({parts})",
+              file=sys.stderr)
+    return model, sim, build_s
 
 
 def run_scene(args) -> int:

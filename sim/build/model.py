@@ -8,6 +8,7 @@ Initial orientations are the identity, so body-frame rest vectors equal world ve
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 from typing import Optional
 
@@ -54,7 +55,9 @@ class Model:
         mode, contacts and damping); computed once per model."""
         if "stable_dt_s" not in self.info:
             from sim.build.stability import stable_dt
+            t0 = time.perf_counter()
             self.info["stable_dt_s"] = stable_dt(self)
+            self.info.setdefault("build_phases_s", {})["stability"] = time.perf_counter() - t0
         return self.info["stable_dt_s"]
 
 
@@ -90,13 +93,23 @@ def _explicit_elements(scene: Scene):
 
 
 def build_model(scene: Scene, with_cells: bool = True, progress=None) -> Model:
-    """Build the static model of a scene. `with_cells=False` skips the Voronoi cells (run-only)."""
+    """Build the static model of a scene. `with_cells=False` skips the Voronoi cells (run-only).
+    `model.info["build_phases_s"]` says how long each part took (packing, bonds, cells, stability)."""
+    phases, clock = {}, time.perf_counter()
+
+    def lap(name):
+        nonlocal clock
+        now = time.perf_counter()
+        phases[name] = now - clock
+        clock = now
+        if progress:
+            progress(name)
+
     if scene.wall is not None:
         pos, vel, omega, r, mass, box_lo, box_hi, packing = _wall_elements(scene)
     else:
         pos, vel, omega, r, mass, box_lo, box_hi, packing = _explicit_elements(scene)
-    if progress:
-        progress("packed")
+    lap("packing")
     if scene.bonds.pairs:
         pairs = np.asarray(scene.bonds.pairs, dtype=np.int64).reshape(-1, 2)
     elif scene.bonds.delaunay and scene.wall is not None:
@@ -108,16 +121,17 @@ def build_model(scene: Scene, with_cells: bool = True, progress=None) -> Model:
     if len(pairs) and rest_length.min() <= 0:
         raise ValueError("a bond joins two elements at the same position")
     attach = np.stack([0.5 * rest, -0.5 * rest], axis=1)
+    lap("bonds")
     cells = None
     if with_cells and box_lo is not None:
         from sim.build.voronoi import clipped_voronoi_cells
         cells = clipped_voronoi_cells(pos, box_lo, box_hi)
-        if progress:
-            progress("cells")
+        lap("cells")
     anchors = np.zeros(0, dtype=np.int64)
     if scene.wall is not None and scene.wall.anchor_height_m > 0:
         anchors = np.flatnonzero(pos[:, 1] - box_lo[1] <= scene.wall.anchor_height_m)
-    info = {"min_centre_distance_m": min_centre_distance(pos), "elements_requested": packing.requested if packing else len(pos)}
+    info = {"min_centre_distance_m": min_centre_distance(pos), "elements_requested": packing.requested if packing else len(pos),
+            "build_phases_s": phases}
     if packing:
         info.update(packing_iterations=packing.iterations, elements_removed=packing.removed)
     model = Model(

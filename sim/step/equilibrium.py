@@ -15,6 +15,13 @@ from sim.build.blas import one_blas_thread
 from sim.build.stiffness import bonded_stiffness
 
 
+# the coarsest multigrid level keeps up to 1/16 of the elements as aggregates (6 dof each), at
+# least 600 and at most 6000, and is solved directly: a large coarse level costs one sparse
+# factorisation but saves CG iterations (10^5 elements: 2 levels, 24 iterations to 1e-10, against
+# 65 with 3 levels and a 1128-unknown coarse level)
+COARSE_FRACTION, COARSE_MIN, COARSE_MAX = 1.0 / 16.0, 600, 6000
+
+
 def rigid_modes(model) -> np.ndarray:
     """(6N, 6): the wall's rigid translations and rotations, the near-null space that smoothed
     aggregation must keep on its coarse levels (anchors make them only nearly free)."""
@@ -30,23 +37,32 @@ def rigid_modes(model) -> np.ndarray:
     return modes.reshape(6 * n, 6)
 
 
+def _scale_blocks(matrix, scale, chunk: int = 1 << 20):
+    """D K D in place on a 6 x 6 block matrix (D = diag(scale), (N, 6)), a chunk of blocks at a
+    time: no second copy of K (4 GB at 10^6 elements)."""
+    row = np.repeat(np.arange(len(scale)), np.diff(matrix.indptr))
+    for start in range(0, len(row), chunk):
+        rows, cols = row[start:start + chunk], matrix.indices[start:start + chunk]
+        matrix.data[start:start + chunk] *= scale[rows][:, :, None] * scale[cols][:, None, :]
+
+
 def static_equilibrium(model, gravity, rtol: float = 1e-10):
     """Displacements u (N, 3) and small rotation vectors theta (N, 3) of the loaded wall.
 
     K q = f by conjugate gradients preconditioned with smoothed-aggregation algebraic multigrid
     (pyamg) on the symmetrically scaled system (rotations and translations differ by r^2 in
-    stiffness): 10^5 elements in ~70 s where Jacobi-preconditioned CG took ~7 min."""
+    stiffness): 10^5 elements in ~40 s where Jacobi-preconditioned CG took ~7 min."""
     import pyamg
-    from scipy.sparse import diags
     n = model.n_elements
-    stiffness = bonded_stiffness(model)
-    diag = stiffness.diagonal()
+    scaled = bonded_stiffness(model)
+    diag = scaled.diagonal()
     scale = 1.0 / np.sqrt(np.where(diag > 0, diag, 1.0))
-    scaled = (diags(scale) @ stiffness.tocsr() @ diags(scale)).tobsr(blocksize=(6, 6))
+    _scale_blocks(scaled, scale.reshape(n, 6))
     load = np.zeros((n, 6))
     load[:, :3] = model.elem_mass[:, None] * np.asarray(gravity, dtype=np.float64)
     with one_blas_thread():
-        solver = pyamg.smoothed_aggregation_solver(scaled, B=rigid_modes(model) / scale[:, None], max_coarse=600)
+        solver = pyamg.smoothed_aggregation_solver(scaled, B=rigid_modes(model) / scale[:, None],
+                                                   max_coarse=int(np.clip(COARSE_FRACTION * n, COARSE_MIN, COARSE_MAX)), coarse_solver="splu")
         residuals = []
         q = solver.solve(load.ravel() * scale, tol=rtol, accel="cg", maxiter=2000, residuals=residuals)
     if residuals[-1] > rtol * residuals[0] * 10.0:

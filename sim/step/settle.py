@@ -8,7 +8,10 @@ stood). Balls stay out of it. Returns the settled pose (what a reset goes back t
 """
 from __future__ import annotations
 
+import time
+
 import numpy as np
+import taichi as ti
 
 from sim.build.model import Model
 from sim.step.control import Control
@@ -16,22 +19,29 @@ from sim.step.solver import Solver
 from sim.step.state import State, np_float
 
 
-def settle(model: Model, state: State, control: Control, solver: Solver) -> dict | None:
+def settle(model: Model, state: State, control: Control, solver: Solver, phases: dict | None = None) -> dict | None:
     """Settle the wall in place and start it at rest; returns `state.save_pose()` of the settled
-    wall, or None when the scene has no wall or no settling (then the packing is the reference)."""
+    wall, or None when the scene has no wall or no settling (then the packing is the reference).
+    `phases` gets the seconds of the static solve ("equilibrium") and of the stepping ("settle")."""
+    phases = {} if phases is None else phases
     wall, scene = model.scene.wall, model.scene
     if wall is None or wall.settle_s <= 0:
         return None
     if model.n_bonds and len(model.anchor_elem):  # start from the static solution
         from sim.step.equilibrium import rotvec_to_quat, static_equilibrium
+        t0 = time.perf_counter()
         u, theta = static_equilibrium(model, scene.sim.gravity_m_s2)
+        phases["equilibrium"] = time.perf_counter() - t0
         state.elem_pos.from_numpy((model.elem_pos0 + u).astype(np_float()))
         state.elem_quat.from_numpy(rotvec_to_quat(theta).astype(np_float()))
     launch = control.ball_launch_time.to_numpy()
     control.ball_launch_time.fill(np.inf)  # no ball flies while the wall settles
     control.breaking_enabled[None], control.drag_per_s[None], control.sleep_enabled[None] = 0, wall.settle_drag_per_s, 0
     solver.notify_changed("positions")
+    t0 = time.perf_counter()
     solver.step(max(1, round(wall.settle_s / scene.dt)))
+    ti.sync()  # the steps are queued: time them whole
+    phases["settle"] = time.perf_counter() - t0
     state.elem_vel.fill(0.0)
     state.elem_omega.fill(0.0)
     solver.capture_reference()
