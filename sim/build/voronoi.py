@@ -23,6 +23,7 @@ _OUTSIDE_REL = 1e-7     # a mirror-trick vertex further out than this means qhul
 _VOLUME_RECHECK = 1e-9  # relative total-volume error that triggers the all-half-space rebuild
 _VOLUME_FAIL = 1e-6     # ... and that is an error even after it
 _FIRST_NEIGHBOURS = 32  # half-space path: neighbours tried first (a cell has ~15 faces)
+_MIRROR_REACH_NN = 4.0  # only centres within this x the largest nearest-neighbour distance of a face are mirrored
 
 
 @dataclass(frozen=True, eq=False)  # eq=False: element-wise array equality has no single truth value
@@ -66,7 +67,7 @@ def clipped_voronoi_cells(centres: np.ndarray, box_lo, box_hi) -> VoronoiCells:
     else:
         d_nn = np.full(1, np.inf)
 
-    cells = _mirror_cells(pts, lo, hi, scale)
+    cells = _mirror_cells(pts, lo, hi, scale, reach=_MIRROR_REACH_NN * float(d_nn.max()) if n > 1 else np.inf)
     for i in range(n):
         if cells[i] is None:
             cells[i] = _halfspace_cell(i, pts, tree, d_nn[i], lo, hi, scale)
@@ -107,8 +108,13 @@ def _validate(centres, box_lo, box_hi):
     return pts, lo, hi
 
 
-def _mirror_cells(pts, lo, hi, scale):
-    """Cells by the mirror trick; None where a cell must be built by half-spaces instead."""
+def _mirror_cells(pts, lo, hi, scale, reach=np.inf):
+    """Cells by the mirror trick; None where a cell must be built by half-spaces instead.
+
+    Inside the box a mirror is never nearer than its original, so a centre's clipped cell needs
+    only its own mirror: centres further than `reach` from a face (whose cells cannot touch it) get
+    none. A cell that did reach the face without its mirror is unbounded or pokes out of the box,
+    which the checks below catch (its cell is then built by half-spaces)."""
     n = len(pts)
     gap_lo, gap_hi = pts - lo, hi - pts
     near = _NEAR_FACE_REL * scale
@@ -118,7 +124,7 @@ def _mirror_cells(pts, lo, hi, scale):
             # a centre (almost) on this face would (almost) coincide with its mirror and break qhull;
             # dropping that mirror leaves every other cell unchanged (the mirror never beats the
             # original inside the box) and only that centre's own cell needs the half-space path
-            m = pts[gap > near].copy()
+            m = pts[(gap > near) & (gap < reach)].copy()
             m[:, axis] = 2.0 * plane - m[:, axis]
             mirrors.append(m)
     on_face = (np.minimum(gap_lo, gap_hi) <= near).any(axis=1)
