@@ -35,8 +35,10 @@ AMBIENT = (0.35, 0.35, 0.35)
 LIGHT_POS = (-1.5, 1.8, 2.6)    # upper left, in front of the wall: front, top and side faces differ
 LIGHT_COLOUR = (0.75, 0.75, 0.75)
 
-# GGUI 1.7 on lavapipe intermittently dropped the wall from the second frame a window renders
-# (5 runs in 6 at 320 x 240); the first two renders of a model are done and thrown away
+# GGUI 1.7 on lavapipe intermittently renders a window's second frame blank (background only):
+# with Taichi on cpu, 1-40 % of fresh windows of the 800-cell test wall, never another frame, none
+# with Taichi on vulkan (bench/ggui_blank_frame.py, 2026-12-16); the first two renders of a model
+# are done and thrown away (then 0 blank frames in 30 windows x 4 frames)
 WARMUP_RENDERS = 2
 
 NO_VULKAN = ("GGUI offscreen rendering needs a Vulkan driver (Debian: apt-get install mesa-vulkan-drivers "
