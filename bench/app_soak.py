@@ -29,7 +29,6 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
-import os
 import sys
 import tempfile
 import threading
@@ -39,7 +38,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from bench.results_io import RESULTS, machine  # noqa: E402
+from bench.results_io import RESULTS, stamped  # noqa: E402
 from tests.tools.xdriver import AppDriver, VirtualDisplay  # noqa: E402
 
 ERROR_WORDS = ("error", "traceback", "segmentation fault", "exception")
@@ -266,9 +265,7 @@ def main(argv=None):
     app.errors += [f"app printed: {line}" for line in app.output if any(w in line.lower() for w in ERROR_WORDS)]
     duration_s = (app.samples[-1][0] if app.samples else 0.0) - startup_s
     growth = None if rss_warm is None or rss_end is None else round(rss_end - rss_warm, 1)
-    result = {
-        "machine": f"{machine()}, {os.cpu_count()} cores",
-        "date": time.strftime("%Y-%m-%d", time.gmtime()),
+    result = stamped(**{
         "scene": args.scene, "window_size": list(size),
         "startup_s": round(startup_s, 1), "duration_s": round(duration_s, 1), "rounds": rounds,
         "actions": dict(app.actions), "actions_total": sum(app.actions.values()),
@@ -282,7 +279,7 @@ def main(argv=None):
         "passed": growth is not None and growth < args.max_growth_mb and not app.errors,
         "app_output_tail": app.output[-30:],
         "rss_samples": app.samples,   # (s since the app started, MB)
-    }
+    })
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=1))

@@ -10,16 +10,14 @@ blank now and then; the warm-ups throw the first two away.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
-import time
 from collections import Counter
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from bench.results_io import RESULTS, machine  # noqa: E402
+from bench.results_io import RESULTS, stamped, write_results  # noqa: E402
 
 
 def count_blank(sim, windows: int, frames: int, warmups: int) -> dict:
@@ -54,12 +52,7 @@ def main(argv=None):
     scene = Scene(wall=WallSpec(size_m=(1.0, 1.0, 0.08), elements=800, element_radius_m=0.0233, settle_s=0.0))
     sim = Simulation(build_model(scene, with_cells=True), arch=args.arch)
     runs = [count_blank(sim, args.windows, args.frames, w) for w in (0, 2)]
-    result = {"machine": f"{machine()}, {os.cpu_count()} cores", "date": time.strftime("%Y-%m-%d", time.gmtime()),
-              "arch": args.arch, "runs": runs}
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=1))
-    print(json.dumps(result, indent=1))
+    write_results(args.out, stamped(arch=args.arch, runs=runs))
 
 
 if __name__ == "__main__":

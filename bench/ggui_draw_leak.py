@@ -16,16 +16,14 @@ Writes the MB per frame of each case.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from bench.results_io import RESULTS, machine  # noqa: E402
+from bench.results_io import RESULTS, stamped, write_results  # noqa: E402
 
 CASE = """
 import sys, numpy as np, taichi as ti
@@ -71,12 +69,8 @@ def main(argv=None):
     cases = [run_case(d, args.frames) for d in (0, 1, 4)]
     mesa = subprocess.run(["dpkg-query", "-W", "-f", "${Version}", "mesa-vulkan-drivers"], capture_output=True,
                           text=True).stdout or None
-    result = {"machine": f"{machine()}, {os.cpu_count()} cores", "date": time.strftime("%Y-%m-%d", time.gmtime()),
-              "taichi": ".".join(map(str, taichi.__version__)), "mesa_vulkan_drivers": mesa, "cases": cases}
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=1))
-    print(json.dumps(result, indent=1))
+    write_results(args.out, stamped(taichi=".".join(map(str, taichi.__version__)), mesa_vulkan_drivers=mesa,
+                                    cases=cases))
 
 
 if __name__ == "__main__":

@@ -2,7 +2,9 @@
 from __future__ import annotations
 
 import json
+import os
 import platform
+import time
 from pathlib import Path
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -10,6 +12,20 @@ RESULTS = Path(__file__).resolve().parent / "results"
 
 def machine() -> str:
     return f"{platform.processor() or platform.machine()}, {platform.system()}"
+
+
+def stamped(**data) -> dict:
+    """data after the machine (with its core count) and today's date (UTC)."""
+    return {"machine": f"{machine()}, {os.cpu_count()} cores", "date": time.strftime("%Y-%m-%d", time.gmtime()), **data}
+
+
+def write_results(path, data: dict) -> Path:
+    """Write data as indented JSON to path (making its folder) and print it; returns the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(data, indent=1))
+    print(json.dumps(data, indent=1))
+    return path
 
 
 def save_results(name: str, data: dict) -> Path:
