@@ -23,7 +23,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from bench.results_io import figure, machine, save_figure, save_results  # noqa: E402
+from bench.results_io import RESULTS, figure, machine, save_figure, save_results  # noqa: E402
 
 PHASES = ("packing", "bonds", "stability", "setup", "equilibrium", "settle")
 
@@ -87,6 +87,12 @@ def main(argv=None):
         parts = ", ".join(f"{k} {v:.1f}" for k, v in row["phases_s"].items())
         print(f"{row['elements']:>9,} elements, {row['bonds']:,} bonds: ready in {row['ready_s']:.1f} s ({parts}); "
               f"peak {row['peak_rss_gib']:.2f} GiB; first frame {row['first_frame_s']:.1f} s", flush=True)
+    # sizes run earlier (a 10^6 wall takes half an hour here) stay unless re-run now
+    previous = RESULTS / "big_wall.json"
+    if previous.exists():
+        kept = [r for r in json.loads(previous.read_text()).get("rows", [])
+                if r["elements"] not in {row["elements"] for row in rows} and "error" not in r]
+        rows = sorted(kept + rows, key=lambda r: r["elements"])
     ok = [r for r in rows if "error" not in r]
     save_results("big_wall", {"machine": machine(), "settle_s": args.settle_s, "rows": rows})
     if ok:
