@@ -15,7 +15,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-from sim.scene.spec import SECTIONS, Scene, SceneError, Shot, check_value, validate_scene
+from sim.scene.spec import SECTIONS, Scene, SceneError, Shot, check_value, parse_number, validate_scene
 
 TOP_LEVEL = {"name"}
 
@@ -27,7 +27,7 @@ def parse_override(text: str) -> tuple[list[str], object]:
     key, raw = text.split("=", 1)
     key = key.strip()
     try:
-        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+        value = tomllib.loads(f"v = {raw.strip()}", parse_float=parse_number)["v"]
     except tomllib.TOMLDecodeError:
         value = raw.strip()  # a bare word is a string: --set sim.arch=vulkan
     return key.split("."), value
@@ -97,7 +97,7 @@ def read_toml(path) -> dict:
     except (OSError, ValueError) as exc:  # ValueError: undecodable bytes, a NUL in the path
         raise SceneError(f"cannot read: {exc}", source) from None
     try:
-        return tomllib.loads(text)
+        return tomllib.loads(text, parse_float=parse_number)
     except tomllib.TOMLDecodeError as exc:
         raise SceneError(f"not valid TOML: {exc}", source) from None
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from decimal import Decimal
 from dataclasses import dataclass, field
 from typing import Optional
 
@@ -249,6 +250,36 @@ SECTIONS = {
 SMALLEST_MAGNITUDE, LARGEST_MAGNITUDE = 1e-30, 1e30
 
 
+class OutOfRangeNumber(float):
+    """A number in a scene's text whose magnitude is outside SMALLEST..LARGEST_MAGNITUDE, kept as
+    its text for the error message. Read as a float it could silently become 0: once Taichi has run
+    in a process the CPU flushes subnormals to zero, so float("5e-324") gives 0.0, a valid value."""
+
+    def __new__(cls, text: str):
+        number = super().__new__(cls, 0.0)
+        number.text = text
+        return number
+
+
+def parse_number(text: str) -> float:
+    """TOML's parse_float: the exact decimal value decides the range, not a float of it."""
+    exact = Decimal(text.replace("_", ""))
+    if exact.is_finite() and exact != 0 and not (SMALLEST_MAGNITUDE <= abs(exact) <= LARGEST_MAGNITUDE):
+        return OutOfRangeNumber(text)
+    return float(text)
+
+
+def _refuse_out_of_range_text(value, meta, source, key):
+    items = value if isinstance(value, (list, tuple)) else [value]
+    for item in items:
+        if isinstance(item, (list, tuple)):
+            _refuse_out_of_range_text(item, meta, source, key)
+        elif isinstance(item, OutOfRangeNumber):
+            unit = f" {meta['unit']}" if meta.get("unit") else ""
+            raise SceneError(f"{item.text} is out of range: a value must be 0 or between {SMALLEST_MAGNITUDE:g} and "
+                             f"{LARGEST_MAGNITUDE:g}{unit} in magnitude", source, key)
+
+
 class SceneError(ValueError):
     """A bad scene: names the file, the key and what is allowed."""
 
@@ -263,6 +294,7 @@ def check_value(spec_cls, name: str, value, source: str, key: str):
     f = {f.name: f for f in dataclasses.fields(spec_cls)}[name]
     meta = f.metadata
     default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+    _refuse_out_of_range_text(value, meta, source, key)
     if isinstance(default, bool):
         if not isinstance(value, bool):
             raise SceneError(f"expected true or false, got {value!r}", source, key)
