@@ -41,6 +41,21 @@ def test_fire_aims_the_ball_at_the_point_clicked(box):
     assert not st.ball_active.to_numpy().any()
 
 
+def test_a_shot_too_fast_for_the_step_is_a_message_not_a_crash(box):
+    pixel, _ = centre_pixel(box)
+    c = box.controls
+    speed, fired = c.ball_speed_m_s, box.balls_fired
+    c.ball_speed_m_s = 1e4  # would tunnel at the built step (sim/build/travel.py)
+    try:
+        assert box.fire_at(pixel) == -1
+    finally:
+        c.ball_speed_m_s = speed
+    assert box.balls_fired == fired and not box.sim.state.ball_active.to_numpy().any()
+    assert box.messages[-1].error and "fire at most" in box.messages[-1].text
+    assert box.fire_at(pixel) >= 0  # the slider's own speeds still fire
+    box.sim.clear_balls()
+
+
 def test_a_stroke_regroups_without_moving_any_element(box):
     pos0 = box.sim.state.elem_pos.to_numpy().copy()
     levels0 = box.sim.grouping.levels.copy()
