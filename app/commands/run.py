@@ -71,7 +71,6 @@ def run_scene(args) -> int:
     if outputs.get("trajectory"):
         Path(outputs["trajectory"]).parent.mkdir(parents=True, exist_ok=True)
         recorder = TrajectoryRecorder(Path(outputs["trajectory"]).parent)
-    if recorder is not None:
         recorder.add(sim.state.to_numpy())
     completed, code = False, 0
     bar = tqdm(total=frames, unit="frame", disable=args.quiet or None, file=sys.stderr,

@@ -47,18 +47,19 @@ def smallest_radius(scene: Scene, elem_radius: float) -> float:
     return min([elem_radius] + [shot.radius_m for shot in scene.shots])
 
 
+def _longest_step(scene: Scene, speed: float, radius: float) -> float:
+    return float("inf") if speed <= 0.0 else scene.sim.max_step_travel_radii * radius / speed
+
+
 def travel_dt(scene: Scene, elem_radius: float, elem_vel0: np.ndarray) -> float:
     """The longest step keeping the fastest body within max_step_travel_radii x the smallest
     radius (inf when nothing moves)."""
-    speed, _ = fastest_speed(scene, elem_vel0)
-    if speed <= 0.0:
-        return float("inf")
-    return scene.sim.max_step_travel_radii * smallest_radius(scene, elem_radius) / speed
+    return _longest_step(scene, fastest_speed(scene, elem_vel0)[0], smallest_radius(scene, elem_radius))
 
 
 def max_fire_speed(scene: Scene, elem_radius: float, ball_radius_m: float) -> float:
     """Fastest ball (m/s) the built scene's step takes without breaking the travel rule."""
-    radius = min(elem_radius, ball_radius_m, smallest_radius(scene, elem_radius))
+    radius = min(ball_radius_m, smallest_radius(scene, elem_radius))
     return scene.sim.max_step_travel_radii * radius / (STRUCK_SPEED_FACTOR * scene.dt)
 
 
@@ -68,7 +69,8 @@ def _fastest(scene: Scene, elem_radius: float, elem_vel0: np.ndarray):
     ball = key.startswith("shots")
     what = (f"a ball at {speed / STRUCK_SPEED_FACTOR:.4g} m/s (the elements it strikes: up to {speed:.4g} m/s)"
             if ball else f"an element at {speed:.4g} m/s")
-    return speed, key, smallest_radius(scene, elem_radius), travel_dt(scene, elem_radius, elem_vel0), what
+    radius = smallest_radius(scene, elem_radius)
+    return speed, key, radius, _longest_step(scene, speed, radius), what
 
 
 def check_reachable(scene: Scene, elem_radius: float, elem_vel0: np.ndarray, source: str):
@@ -90,7 +92,7 @@ def check_reachable(scene: Scene, elem_radius: float, elem_vel0: np.ndarray, sou
 
 def check_step_travel(scene: Scene, elem_radius: float, elem_vel0: np.ndarray, source: str):
     """Refuse a resolved scene whose step lets the fastest body move too far. Raises SceneError."""
-    speed, key, radius, need, what = _fastest(scene, elem_radius, elem_vel0)
+    speed, _, radius, need, what = _fastest(scene, elem_radius, elem_vel0)
     if speed > 0.0 and scene.dt > need * (1.0 + 1e-9):
         raise SceneError(
             f"{what} moves {speed * scene.dt:.3g} m per step of {scene.dt:.4g} s, more than sim.max_step_travel_radii "
