@@ -27,6 +27,7 @@ from sim.step.state import np_float
 
 # COLOR_MODES and element_colours are re-exported: scene_draw was where callers found them
 from app.render.colours import COLOR_MODES, element_colours, material_colours  # noqa: F401
+from app.render.shapes import CHIP_TRIANGLES, CHIP_VERTICES, chip_size
 
 DEBRIS_SHADE = 0.8   # debris: their element's colour, darker (fresh fracture surfaces)
 
@@ -271,14 +272,6 @@ def quat_to_matrix(q) -> np.ndarray:
     ], -2)
 
 
-# a fine debris piece is drawn as this chip: an irregular octahedron (body frame, scaled so its
-# corners lie as far out as a cell's on average), 8 triangles. A copy of the piece's own cell
-# (~38 triangles) doubled the vertices handed to GGUI once ~2000 pieces flew (48 ms a frame).
-CHIP_VERTICES = np.array([[0.62, 0.05, 0.0], [-0.48, -0.08, 0.06], [0.05, 0.55, -0.04], [-0.06, -0.5, 0.03],
-                          [0.0, 0.06, 0.45], [0.04, -0.03, -0.58]])
-CHIP_TRIANGLES = np.array([[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]])
-
-
 @ti.data_oriented
 class DebrisMesh:
     """Fine debris (`sim.step.debris.Debris`) as one flat-shaded triangle buffer: each piece is a
@@ -295,8 +288,7 @@ class DebrisMesh:
         n_tri = len(CHIP_TRIANGLES)
         self.chip_triangles = n_tri
         self.capacity = max(1, debris.cap * n_tri)  # triangles
-        cell_reach = float(np.linalg.norm(cells.body_vertices.to_numpy(), axis=1).mean())
-        size = cell_reach / float(np.linalg.norm(CHIP_VERTICES, axis=1).mean())
+        size = chip_size(cells.body_vertices.to_numpy())
         v = CHIP_VERTICES[CHIP_TRIANGLES] * size                       # (8, 3 corners, 3), m
         normals = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
         normals /= np.linalg.norm(normals, axis=1, keepdims=True)
