@@ -8,6 +8,7 @@ failed instead when SHATTERBOX_REQUIRE_APP=1 (CI sets it).
 import os
 import shutil
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -36,7 +37,7 @@ def display():
 @pytest.fixture(scope="module")
 def app(display, tmp_path_factory):
     from tests.tools.xdriver import AppDriver
-    a = AppDriver([SCENES / "app_wall.toml", "--paused", "--size", f"{W}x{H}"], display,
+    a = AppDriver([SCENES / "app_wall.toml", "--paused", "--size", f"{W}x{H}", "--export", "glb"], display,
                   tmp_path_factory.mktemp("app"))
     yield a
     a.close()
@@ -102,6 +103,11 @@ def test_click_fires_a_ball_that_breaks_the_wall_while_recording(app):
     finally:
         reader.close()
     assert len(video) == rec["frames"] >= 3 and video[0].shape == (720, 1280, 3)
+    # --export glb: the recording's frames (and frame 0, as it started) baked beside the video
+    from app.export.read import GltfFile
+    assert rec["exports"] == [str(Path(rec["path"]).with_suffix(".glb"))]
+    times, pos, _ = GltfFile(rec["exports"][0]).element_poses()
+    assert len(times) == rec["frames"] + 1 and np.abs(pos[-1] - pos[0]).max() > 1e-3
 
 
 def test_escape_quits_cleanly(app):

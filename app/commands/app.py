@@ -17,7 +17,7 @@ def app_command(args) -> int:
     scene = load_scene(scene_path, overrides)
     box = Sandbox(scene, size=tuple(args.size), out_dir=args.out_dir, paused=args.paused,
                   status_file=args.status_file, maps_dir=args.maps_dir,
-                  autosave=Path(args.out_dir) / "painted_map.png")
+                  autosave=Path(args.out_dir) / "painted_map.png", exports=args.export)
     code = box.run()
     # Everything is written and closed by now. Tearing down GGUI with two windows (the shown one
     # and the recording one) segfaults in Taichi 1.7, so leave without running destructors.

@@ -5,8 +5,11 @@
     shatterbox record SCENE.toml [--frames N | --seconds S] [--fps F] [--size WxH] [--out OUT.mp4|.gif|DIR/]
                    [--color-mode MODE] [--camera-position X,Y,Z] [--camera-lookat X,Y,Z] [--fov DEG]
                    [--debris|--no-debris] [--arch ...] [--precision ...] [--map IMG] [--set ...] [--overwrite]
+    shatterbox export SCENE.toml [--out NAME.glb|.gltf|.usd|.usdc|.usda ...] [--color-mode MODE]
+                   [--debris|--no-debris] [run's --frames, --arch, --precision, --map, --set, --summary,
+                   --trajectory, --overwrite]
     shatterbox batch BATCH.toml [--jobs N] [--out DIR] [--quiet] [--overwrite]
-    shatterbox app [SCENE.toml] [--map IMG] [--size WxH] [--paused] [--out-dir DIR] [--maps-dir DIR]
+    shatterbox app [SCENE.toml] [--map IMG] [--size WxH] [--paused] [--out-dir DIR] [--maps-dir DIR] [--export glb|usd]
                    [--status-file JSON] [--arch ...] [--precision ...] [--set ...]
 
 ARCH is a Taichi backend of `sim.arch` (cpu, gpu, ...; `shatterbox run --help` lists them); MODE a
@@ -110,8 +113,31 @@ def build_parser() -> argparse.ArgumentParser:
                      help="vertical field of view in degrees (camera.fov_deg)")
     rec.add_argument("--debris", action=argparse.BooleanOptionalAction, default=None,
                      help="fine debris on or off (debris.enabled; default: the scene's)")
-    _add_overwrite_arg(rec, "an existing video (or non-empty PNG folder) and its summary")
+    rec.add_argument("--export", action="append", default=[], metavar="NAME.glb|.usd",
+                     help="also bake the recorded frames into this glTF (.glb, .gltf) or USD (.usd, .usdc, .usda) "
+                          "file, as `shatterbox export` does; repeatable")
+    _add_overwrite_arg(rec, "an existing video (or non-empty PNG folder), its summary and --export files")
     rec.set_defaults(handler=_cmd_record)
+
+    exp = sub.add_parser("export", help="simulate a scene and bake its frames into glTF (.glb/.gltf) or USD "
+                                        "(.usd/.usdc/.usda) for Blender, Houdini, game engines",
+                         description="Simulate a scene headless and write its frames as glTF 2.0 and/or USD: one "
+                                     "mesh per Voronoi cell, one animated node per element (frame k at k / fps s), "
+                                     "the balls, optional debris; fragment id, bond level and break time per "
+                                     "element; every colour mode (docs/export.md).")
+    _add_scene_args(exp)
+    exp.add_argument("--out", action="append", default=None, metavar="NAME.glb|.gltf|.usd|.usdc|.usda",
+                     help="file to write, by its extension: .glb (binary glTF), .gltf (+ NAME.bin), .usd/.usdc "
+                          "(binary USD), .usda (text USD); repeatable, every file gets the same frames "
+                          "(default: recordings/<scene name>.glb)")
+    exp.add_argument("--color-mode", choices=COLOR_MODES, default="material",
+                     help="the colour mode shown by default; all of them are in the file (default: material)")
+    exp.add_argument("--debris", action=argparse.BooleanOptionalAction, default=None,
+                     help="fine debris on or off (debris.enabled; default: the scene's), exported as instanced chips")
+    exp.add_argument("--summary", metavar="OUT.json", help="write the run summary as JSON (default: print it)")
+    exp.add_argument("--trajectory", metavar="TRAJ.npz", help="also write the frames as `run --trajectory` does")
+    _add_overwrite_arg(exp, "an existing --out, --summary or --trajectory file")
+    exp.set_defaults(handler=_cmd_export)
 
     from app.commands.batch import positive_int
     bat = sub.add_parser("batch", help="record many runs (scenes, maps, parameter sweeps) from a batch file, "
@@ -144,6 +170,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="where recordings, screenshots and saved maps go (default: recordings/)")
     ap.add_argument("--maps-dir", default="maps", metavar="DIR", help="maps offered on keys 1-9 (default: maps/)")
     ap.add_argument("--paused", action="store_true", help="start paused")
+    ap.add_argument("--export", action="append", default=[], choices=("glb", "gltf", "usd", "usdc", "usda"),
+                    help="each recording (R) also bakes its frames into this kind of file beside the video "
+                         "(as `shatterbox export`; written when the recording stops); repeatable")
     ap.add_argument("--status-file", metavar="JSON", default=None,
                     help="keep writing the on-screen status (and checksums) to this JSON file (for scripts)")
     ap.set_defaults(handler=_cmd_app)
@@ -158,6 +187,11 @@ def _cmd_app(args) -> int:
 def _cmd_run(args) -> int:
     from app.commands.run import run_scene
     return run_scene(args)
+
+
+def _cmd_export(args) -> int:
+    from app.commands.export import export_scene
+    return export_scene(args)
 
 
 def _cmd_record(args) -> int:

@@ -16,6 +16,9 @@ writer, so the file plays with the frames done, and writes the summary with `"co
 An earlier recording is never replaced: when the video or its summary exists (a PNG folder: is not
 empty), the next free name is used (`default-2.mp4` and `default-2.json`) and said on stdout;
 `--overwrite` replaces it.
+
+`--export NAME.glb|.usd` (repeatable) also bakes the simulated frames into glTF / USD files, as
+`shatterbox export` does (app/export/): the video's frames plus frame 0, the wall before the first step.
 """
 from __future__ import annotations
 
@@ -157,8 +160,16 @@ def record_scene(args, on_frame=None, viewer=None) -> int:
                 companions=lambda candidate: [summary_path(kind, candidate)])
     _check_writable(kind, out)
     size = tuple(args.size)
+    from app.commands.export import claim_exports
+    exports = claim_exports(getattr(args, "export", None) or [], getattr(args, "overwrite", False),
+                            getattr(args, "stdout", sys.stdout))
 
     model, sim, build_s = build_simulation(scene, with_cells=True)
+    log = None
+    if exports:  # the same frames into glTF / USD files (app/export): frame 0 is the wall before the first step
+        from app.export.frames import FrameLog
+        log = FrameLog(sim, color_mode=args.color_mode)
+        log.add(sim)
     if viewer is None:
         from app.render.viewers import OffscreenViewer
         viewer = OffscreenViewer(size=size, color_mode=args.color_mode)
@@ -173,6 +184,8 @@ def record_scene(args, on_frame=None, viewer=None) -> int:
         for _ in range(frames):
             sim.step_frame()
             sim.check_health()
+            if log is not None:
+                log.add(sim)
             t0 = time.perf_counter()
             viewer.begin()
             viewer.draw(sim)
@@ -212,8 +225,14 @@ def record_scene(args, on_frame=None, viewer=None) -> int:
             print(f"shatterbox: closed {out} with the {written} frames done (playable)", file=sys.stderr)
         else:
             print(f"shatterbox: no frames were written to {out}", file=sys.stderr)
+    export_s = {}
+    if log is not None:
+        from app.export import write_exports
+        export_s = write_exports(log, sim, exports)
     snap = sim.snapshot()
     summary = sim.summary(snap)
+    if exports:
+        summary.update(export_paths=list(export_s), export_frames=len(log), export_time_s=export_s)
     summary.update(completed=completed, build_time_s=build_s, scene_file=str(args.scene),
                    video_path=str(out), video_kind=kind, video_frames=written, video_fps=fps,
                    video_size=list(size), color_mode=getattr(viewer, "color_mode", args.color_mode),
@@ -225,5 +244,6 @@ def record_scene(args, on_frame=None, viewer=None) -> int:
     save_summary(spath, summary)
     if completed:
         print(f"shatterbox: wrote {out} ({written} frames, {size[0]}x{size[1]}, {fps:g} fps; "
-              f"{summary['render_time_per_frame_s'] or 0:.3f} s render per frame) and {spath}", file=sys.stderr)
+              f"{summary['render_time_per_frame_s'] or 0:.3f} s render per frame) and {spath}"
+              + "".join(f"; {p} ({s:.2f} s)" for p, s in export_s.items()), file=sys.stderr)
     return code

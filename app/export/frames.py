@@ -46,7 +46,7 @@ class ExportData:
     ball_radius: np.ndarray              # (B,) m
     ball_pos: np.ndarray                 # (F, B, 3) float32
     ball_quat: np.ndarray                # (F, B, 4) float32
-    ball_visible: np.ndarray             # (F, B) bool: launched by then
+    ball_visible: np.ndarray             # (F, B) bool: launched (or due) by then
     fragment_id: np.ndarray              # (N,) int, at the last frame (0: the largest piece)
     bond_level: np.ndarray               # (N,) mean hierarchy level of the element's bonds (NaN: none)
     break_time_s: np.ndarray             # (N,) first time one of its bonds broke (NaN: none did)
@@ -65,14 +65,16 @@ class ExportData:
         return self.elem_pos.shape[1]
 
     def element_extras(self, i: int) -> dict:
-        """Per-element facts the files carry (glTF `extras`, USD custom attributes)."""
-        return {"element": int(i), "fragment_id": int(self.fragment_id[i]),
-                "bond_level": _finite_or_none(self.bond_level[i]), "break_time_s": _finite_or_none(self.break_time_s[i]),
-                **({"hard": bool(self.hard[i])} if self.hard is not None else {})}
-
-
-def _finite_or_none(x):
-    return float(x) if np.isfinite(x) else None
+        """Per-element facts the files carry (glTF `extras`, USD primvars): a fact that does not
+        apply (no bond ever broke, no bonds, no map) is left out."""
+        facts = {"element": int(i), "fragment_id": int(self.fragment_id[i])}
+        if np.isfinite(self.bond_level[i]):
+            facts["bond_level"] = float(self.bond_level[i])
+        if np.isfinite(self.break_time_s[i]):
+            facts["break_time_s"] = float(self.break_time_s[i])
+        if self.hard is not None:
+            facts["hard"] = bool(self.hard[i])
+        return facts
 
 
 class FrameLog:
@@ -93,8 +95,11 @@ class FrameLog:
     def add(self, sim):
         st = sim.state.to_numpy()
         frame = {key: st[key].astype(np.float32) for key in ("elem_pos", "elem_quat", "ball_pos", "ball_quat")}
-        frame["ball_active"] = st["ball_active"]
-        if self.with_debris and sim.debris is not None:
+        # a ball shows from its launch time on (the step makes it active at its first step after)
+        frame["ball_active"] = st["ball_active"] | (sim.control.ball_launch_time.to_numpy() <= st["time_s"])
+        if self.with_debris and sim.debris is None:  # debris turned off (the app): none shown this frame
+            frame["debris"] = None
+        elif self.with_debris:
             d = sim.debris
             frame["debris"] = {"pos": d.pos.to_numpy().astype(np.float32), "quat": d.quat.to_numpy().astype(np.float32),
                                "scale": d.scale.to_numpy().astype(np.float32), "owner": d.owner.to_numpy(),
@@ -128,23 +133,27 @@ class FrameLog:
                   "color_modes": list(COLOR_MODES)})
 
     def _debris(self, md) -> Optional[Debris]:
-        logs = [f["debris"] for f in self._frames]
-        cap = len(logs[0]["alive"])
-        seen = {}  # piece index (k-th shed) -> column
-        rows = []
+        none = {"alive": np.zeros(0, bool), "count": 0}
+        logs = [f["debris"] or none for f in self._frames]
+        seen = {}  # (epoch, piece index: the k-th shed) -> (column, owner)
+        rows, epoch, last_count = [], 0, 0
         for log in logs:
+            cap = len(log["alive"])
+            if log["count"] < last_count:  # the debris were reset (the app's reset): pieces count anew
+                epoch += 1
+            last_count = log["count"]
             slots = np.flatnonzero(log["alive"])
             # the k-th piece shed went into slot k % cap: the newest piece a live slot can hold
-            piece = slots + ((log["count"] - 1 - slots) // cap) * cap
+            piece = slots + ((log["count"] - 1 - slots) // max(cap, 1)) * cap
             for s, p in zip(slots, piece):
-                seen.setdefault(int(p), (len(seen), int(log["owner"][s])))
-            rows.append((slots, piece))
+                seen.setdefault((epoch, int(p)), (len(seen), int(log["owner"][s])))
+            rows.append((slots, [(epoch, int(p)) for p in piece]))
         n = len(seen)
         f = len(logs)
         pos, quat = np.zeros((f, n, 3), np.float32), np.tile(np.float32([1, 0, 0, 0]), (f, n, 1))
         scale, visible = np.zeros((f, n), np.float32), np.zeros((f, n), bool)
         for k, (log, (slots, piece)) in enumerate(zip(logs, rows)):
-            cols = np.array([seen[int(p)][0] for p in piece], dtype=np.int64)
+            cols = np.array([seen[p][0] for p in piece], dtype=np.int64)
             pos[k, cols], quat[k, cols] = log["pos"][slots], log["quat"][slots]
             scale[k, cols], visible[k, cols] = log["scale"][slots], True
         _hold_when_hidden(pos, quat, visible)

@@ -87,7 +87,7 @@ class Stats:
 
 class Sandbox:
     def __init__(self, scene, size=(1280, 720), record_size=(1280, 720), out_dir="recordings", paused=False,
-                 status_file=None, autosave="recordings/painted_map.png", maps_dir="maps"):
+                 status_file=None, autosave="recordings/painted_map.png", maps_dir="maps", exports=()):
         from sim.simulation import Simulation
         from app.render.orbit import OrbitCamera
         from app.sandbox.painting import MapCanvas
@@ -127,6 +127,8 @@ class Sandbox:
         self.regroups = 0
         self.balls_fired = 0
         self.recorder = None
+        self.exports = tuple(e.lower().lstrip(".") for e in exports)  # each recording also bakes these files
+        self._export_log = None
         self._record_viewer = None
         self.last_recording = None
         self.last_screenshot = None
@@ -391,9 +393,12 @@ class Sandbox:
         if self.recorder is not None:
             self.stop_recording()
             return
+        from app.commands.outputs import free_path
         from app.render.video import FrameWriter
         from app.render.viewers import OffscreenViewer
-        path = self.out_dir / f"{self.scene.name}_{time.strftime('%Y%m%d-%H%M%S')}.mp4"
+        # two recordings in one second get -2, -3 ...: an earlier one (or its exports) is never replaced
+        path = free_path(self.out_dir / f"{self.scene.name}_{time.strftime('%Y%m%d-%H%M%S')}.mp4",
+                         companions=lambda p: [p.with_suffix(f".{e}") for e in self.exports])
         try:
             self.out_dir.mkdir(parents=True, exist_ok=True)
             if not os.access(self.out_dir, os.W_OK):
@@ -405,6 +410,10 @@ class Sandbox:
         if self._record_viewer is None:  # kept for the next recording: GGUI 1.7 crashes destroying a second window
             self._record_viewer = OffscreenViewer(size=self.record_size, color_mode=self.controls.color_mode)
         self.recorder = (writer, self._record_viewer)
+        if self.exports:  # frame 0 is the wall as the recording starts
+            from app.export.frames import FrameLog
+            self._export_log = FrameLog(self.sim, color_mode=self.controls.color_mode)
+            self._export_log.add(self.sim)
         self.say(f"recording {path} at {self.scene.sim.frame_rate_hz:g} frames per simulated second")
 
     def _record_frame(self):
@@ -415,6 +424,8 @@ class Sandbox:
             viewer.camera = self.orbit.camera()
             viewer.color_mode = self.controls.color_mode
             writer.append(viewer.render(self.sim))
+            if self._export_log is not None:
+                self._export_log.add(self.sim)
         except Exception as exc:  # noqa: BLE001  (keep what was recorded; keep the app running)
             self.say(f"recording stopped: {exc}", error=True)
             self.stop_recording()
@@ -425,8 +436,20 @@ class Sandbox:
         writer, _ = self.recorder
         self.recorder = None
         writer.close()
-        self.last_recording = {"path": str(writer.path), "frames": writer.count}
+        self.last_recording = {"path": str(writer.path), "frames": writer.count, "exports": []}
         self.say(f"wrote {writer.path} ({writer.count} frames)")
+        log, self._export_log = self._export_log, None
+        if log is not None:
+            from app.export import write_exports
+            paths = [writer.path.with_suffix(f".{e}") for e in self.exports]
+            try:
+                written = write_exports(log, self.sim, paths)
+            except Exception as exc:  # noqa: BLE001  (the video is safe; keep the app running)
+                self.say(f"cannot export the recording: {exc}", error=True)
+                return
+            self.last_recording["exports"] = list(written)
+            self.say(f"wrote {writer.path} ({writer.count} frames) and " + ", ".join(
+                f"{Path(p).name} ({s:.1f} s)" for p, s in written.items()))
 
     @property
     def recorded_frames(self) -> int | None:
