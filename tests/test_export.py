@@ -136,6 +136,12 @@ def test_element_facts_and_colour_modes_are_in_the_files(tiny):
     assert modes.GetVariantNames() == sorted(variants) and modes.GetVariantSelection() == "material"
     cell = world.GetPrimAtPath("Wall/element_00003/cell")
     assert cell.GetAttribute("primvars:shatterbox:fragmentId").Get() == int(state["fragment_id"][3])
+    seen = {}
+    for mode in variants:  # each variant gives every cell its colour
+        modes.SetVariantSelection(mode)
+        seen[mode] = [tuple(c.GetAttribute("primvars:displayColor").Get()[0]) for c in
+                      (world.GetPrimAtPath(f"Wall/element_{i:05d}/cell") for i in range(len(nodes)))]
+    assert len({tuple(v) for v in seen.values()}) >= 3
 
 
 def test_balls_show_from_their_launch(tiny):

@@ -55,11 +55,17 @@ class GltfFile:
         xyzw = np.stack([self.channels[(n, "rotation")][1] for n in nodes], axis=1)
         return times.astype(np.float64), pos, xyzw[..., [3, 0, 1, 2]]
 
-    def world_triangles(self, frame: int, include=("element", "ball", "debris")):
-        """(triangles (T, 3, 3) in world space, colour (T, 3) of their default material) at a
-        frame, every animated node of a kind in `include` at its sampled pose (the exact frame:
-        no interpolation needed); nodes scaled to 0 (not shown) are left out."""
+    def variants(self) -> list:
+        """The KHR_materials_variants names (the colour modes), [] without the extension."""
+        return [v["name"] for v in (self.gltf.extensions or {}).get("KHR_materials_variants", {}).get("variants", [])]
+
+    def world_triangles(self, frame: int, include=("element", "ball", "debris"), variant=None):
+        """(triangles (T, 3, 3) in world space, linear colour (T, 3) of their material) at a frame,
+        every animated node of a kind in `include` at its sampled pose (the exact frame: no
+        interpolation needed); nodes scaled to 0 (not shown) are left out. variant: a colour mode
+        of `variants()` whose materials to use (None: the default materials)."""
         g = self.gltf
+        v_index = None if variant is None else self.variants().index(variant)
         tris, cols = [], []
         for i, node in enumerate(g.nodes):
             if node.mesh is None or not (node.name or "").startswith(tuple(include)):
@@ -75,7 +81,12 @@ class GltfFile:
                     np.arange(len(v)).reshape(-1, 3)
                 world = _rotate_xyzw(q, v) + t
                 tris.append(world[idx])
-                colour = g.materials[prim.material].pbrMetallicRoughness.baseColorFactor[:3]
+                material = prim.material
+                for mapping in ((prim.extensions or {}).get("KHR_materials_variants", {}).get("mappings", [])
+                                if v_index is not None else []):
+                    if v_index in mapping["variants"]:
+                        material = mapping["material"]
+                colour = g.materials[material].pbrMetallicRoughness.baseColorFactor[:3]
                 cols.append(np.repeat(np.asarray(colour)[None], len(idx), axis=0))
         return np.concatenate(tris), np.concatenate(cols)
 

@@ -55,77 +55,90 @@ def build_stage(data: ExportData):
     stage.GetRootLayer().customLayerData = {"shatterbox": {
         k: ", ".join(map(str, v)) if isinstance(v, (list, tuple)) else v for k, v in data.info.items() if v is not None}}
     frames = range(data.n_frames)
+    samples = []  # (xform op, (F, k) values, Gf type): written at the end, in one Sdf change block
 
-    if True:
-        UsdGeom.Scope.Define(stage, "/World/Wall")
-        n = data.n_elements
-        meshes = []
-        for i in range(n):
-            path = f"/World/Wall/element_{i:05d}"
-            xf = UsdGeom.Xform.Define(stage, path)
-            translate = xf.AddTranslateOp(UsdGeom.XformOp.PrecisionFloat)
-            orient = xf.AddOrientOp(UsdGeom.XformOp.PrecisionFloat)
-            pos, quat = data.elem_pos[:, i].astype(float), data.elem_quat[:, i].astype(float)
-            for k in frames:
-                translate.Set(Gf.Vec3f(*pos[k]), k)
-                orient.Set(Gf.Quatf(*quat[k]).GetNormalized(), k)
-            if data.cells is not None:
-                vertices, triangles = data.cells.cell(i)
-                mesh = UsdGeom.Mesh.Define(stage, f"{path}/cell")
-                mesh.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(vertices.astype(np.float32)))
-                mesh.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.full(len(triangles), 3, np.int32)))
-                mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(triangles.astype(np.int32).ravel()))
-                mesh.CreateExtentAttr(Vt.Vec3fArray.FromNumpy(np.stack([vertices.min(0), vertices.max(0)]).astype(np.float32)))
-                mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
-                gprim = mesh
-            else:
-                gprim = UsdGeom.Sphere.Define(stage, f"{path}/cell")
-                gprim.CreateRadiusAttr(data.element_radius_m)
-                r = data.element_radius_m
-                gprim.CreateExtentAttr([(-r, -r, -r), (r, r, r)])
-            pv = UsdGeom.PrimvarsAPI(gprim)
-            extras = data.element_extras(i)
-            pv.CreatePrimvar("shatterbox:element", Sdf.ValueTypeNames.Int, UsdGeom.Tokens.constant).Set(i)
-            pv.CreatePrimvar("shatterbox:fragmentId", Sdf.ValueTypeNames.Int, UsdGeom.Tokens.constant).Set(
-                extras["fragment_id"])
-            if "bond_level" in extras:
-                pv.CreatePrimvar("shatterbox:bondLevel", Sdf.ValueTypeNames.Float, UsdGeom.Tokens.constant).Set(
-                    extras["bond_level"])
-            if "break_time_s" in extras:
-                pv.CreatePrimvar("shatterbox:breakTime", Sdf.ValueTypeNames.Float, UsdGeom.Tokens.constant).Set(
-                    extras["break_time_s"])
-            if "hard" in extras:
-                pv.CreatePrimvar("shatterbox:hard", Sdf.ValueTypeNames.Bool, UsdGeom.Tokens.constant).Set(extras["hard"])
-            meshes.append(gprim)
+    UsdGeom.Scope.Define(stage, "/World/Wall")
+    n = data.n_elements
+    meshes = []
+    for i in range(n):
+        path = f"/World/Wall/element_{i:05d}"
+        xf = UsdGeom.Xform.Define(stage, path)
+        samples.append((xf.AddTranslateOp(UsdGeom.XformOp.PrecisionFloat), data.elem_pos[:, i], Gf.Vec3f))
+        samples.append((xf.AddOrientOp(UsdGeom.XformOp.PrecisionFloat), _unit(data.elem_quat[:, i]), Gf.Quatf))
+        if data.cells is not None:
+            vertices, triangles = data.cells.cell(i)
+            mesh = UsdGeom.Mesh.Define(stage, f"{path}/cell")
+            mesh.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(vertices.astype(np.float32)))
+            mesh.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.full(len(triangles), 3, np.int32)))
+            mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(triangles.astype(np.int32).ravel()))
+            mesh.CreateExtentAttr(Vt.Vec3fArray.FromNumpy(np.stack([vertices.min(0), vertices.max(0)]).astype(np.float32)))
+            mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
+            gprim = mesh
+        else:
+            gprim = UsdGeom.Sphere.Define(stage, f"{path}/cell")
+            gprim.CreateRadiusAttr(data.element_radius_m)
+            r = data.element_radius_m
+            gprim.CreateExtentAttr([(-r, -r, -r), (r, r, r)])
+        pv = UsdGeom.PrimvarsAPI(gprim)
+        extras = data.element_extras(i)
+        pv.CreatePrimvar("shatterbox:element", Sdf.ValueTypeNames.Int, UsdGeom.Tokens.constant).Set(i)
+        pv.CreatePrimvar("shatterbox:fragmentId", Sdf.ValueTypeNames.Int, UsdGeom.Tokens.constant).Set(
+            extras["fragment_id"])
+        if "bond_level" in extras:
+            pv.CreatePrimvar("shatterbox:bondLevel", Sdf.ValueTypeNames.Float, UsdGeom.Tokens.constant).Set(
+                extras["bond_level"])
+        if "break_time_s" in extras:
+            pv.CreatePrimvar("shatterbox:breakTime", Sdf.ValueTypeNames.Float, UsdGeom.Tokens.constant).Set(
+                extras["break_time_s"])
+        if "hard" in extras:
+            pv.CreatePrimvar("shatterbox:hard", Sdf.ValueTypeNames.Bool, UsdGeom.Tokens.constant).Set(extras["hard"])
+        meshes.append(gprim)
 
-        UsdGeom.Scope.Define(stage, "/World/Balls")
-        for j, radius in enumerate(data.ball_radius):
-            ball = UsdGeom.Sphere.Define(stage, f"/World/Balls/ball_{j:02d}")
-            ball.CreateRadiusAttr(float(radius))
-            ball.CreateExtentAttr([(-radius,) * 3, (radius,) * 3])
-            ball.CreateDisplayColorAttr([(0.55, 0.58, 0.66)])
-            translate = ball.AddTranslateOp(UsdGeom.XformOp.PrecisionFloat)
-            orient = ball.AddOrientOp(UsdGeom.XformOp.PrecisionFloat)
-            visibility = ball.CreateVisibilityAttr()
-            pos, quat = data.ball_pos[:, j].astype(float), data.ball_quat[:, j].astype(float)
-            for k in frames:
-                translate.Set(Gf.Vec3f(*pos[k]), k)
-                orient.Set(Gf.Quatf(*quat[k]).GetNormalized(), k)
-                visibility.Set(UsdGeom.Tokens.inherited if data.ball_visible[k, j] else UsdGeom.Tokens.invisible, k)
+    UsdGeom.Scope.Define(stage, "/World/Balls")
+    for j, radius in enumerate(data.ball_radius):
+        ball = UsdGeom.Sphere.Define(stage, f"/World/Balls/ball_{j:02d}")
+        ball.CreateRadiusAttr(float(radius))
+        ball.CreateExtentAttr([(-radius,) * 3, (radius,) * 3])
+        ball.CreateDisplayColorAttr([(0.55, 0.58, 0.66)])
+        samples.append((ball.AddTranslateOp(UsdGeom.XformOp.PrecisionFloat), data.ball_pos[:, j], Gf.Vec3f))
+        samples.append((ball.AddOrientOp(UsdGeom.XformOp.PrecisionFloat), _unit(data.ball_quat[:, j]), Gf.Quatf))
+        visibility = ball.CreateVisibilityAttr()
+        for k in frames:
+            visibility.Set(UsdGeom.Tokens.inherited if data.ball_visible[k, j] else UsdGeom.Tokens.invisible, k)
 
-        if data.debris is not None and data.debris.owner.size:
-            _debris(stage, data)
+    if data.debris is not None and data.debris.owner.size:
+        _debris(stage, data)
 
-    # the colour modes as variants of /World: each sets every cell's displayColor
-    modes = world.GetVariantSets().AddVariantSet("colorMode")
-    for mode, colours in data.colours.items():
-        modes.AddVariant(mode)
-        modes.SetVariantSelection(mode)
-        with modes.GetVariantEditContext():
+    # the per-frame transforms straight into the layer: 4x faster than through the Usd API,
+    # whose every Set notifies the stage (an Sdf change block may not wrap Usd calls)
+    layer = stage.GetRootLayer()
+    with Sdf.ChangeBlock():
+        for op, values, gf_type in samples:
+            path = op.GetAttr().GetPath()
+            for k, v in enumerate(values.tolist()):
+                layer.SetTimeSample(path, k, gf_type(*v))
+
+    # the colour modes as variants of /World, each an `over` of every cell's displayColor, written
+    # as Sdf specs (through the Usd API each variant's edits recompose the stage: 2 s of 5)
+    with Sdf.ChangeBlock():
+        world_spec = layer.GetPrimAtPath("/World")
+        variant_set = Sdf.VariantSetSpec(world_spec, "colorMode")
+        for mode, colours in data.colours.items():
+            Sdf.VariantSpec(variant_set, mode)
+            root = Sdf.Path(f"/World{{colorMode={mode}}}")
             for i, gprim in enumerate(meshes):
-                gprim.CreateDisplayColorAttr([tuple(map(float, colours[i]))])
-    modes.SetVariantSelection(data.color_mode)
+                spec = Sdf.CreatePrimInLayer(layer, root.AppendPath(gprim.GetPath().MakeRelativePath("/World")))
+                attr = Sdf.AttributeSpec(spec, "primvars:displayColor", Sdf.ValueTypeNames.Color3fArray)
+                attr.default = Vt.Vec3fArray([Gf.Vec3f(*map(float, colours[i]))])
+        world_spec.variantSetNameList.Prepend("colorMode")
+        world_spec.variantSelections["colorMode"] = data.color_mode
     return stage
+
+
+def _unit(quat) -> np.ndarray:
+    """(F, 4) float64 unit quaternions (w, x, y, z): Gf.Quatf takes the real part first."""
+    q = np.asarray(quat, np.float64)
+    return q / np.maximum(np.linalg.norm(q, axis=1, keepdims=True), 1e-30)
 
 
 def _debris(stage, data: ExportData):
