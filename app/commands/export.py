@@ -21,7 +21,7 @@ from sim.scene.file import load_scene
 
 from app.commands.outputs import check_file, claim
 from app.commands.record import view_overrides
-from app.commands.run import apply_cli_overrides, build_simulation
+from app.commands.run import apply_cli_overrides, build_simulation, simulate_frames
 from app.export import companions, export_kind, write_exports
 
 
@@ -69,24 +69,10 @@ def export_scene(args) -> int:
         if recorder is not None:
             recorder.add(sim.state.to_numpy())
     add_frame()
-    completed, code = False, 0
     bar = tqdm(total=frames, unit="frame", disable=args.quiet or None, file=sys.stderr,
                desc=f"{scene.name} ({model.n_elements} elements, {sim.arch})")
-    try:
-        for _ in range(frames):
-            sim.step_frame()
-            sim.check_health()
-            add_frame()
-            bar.update(1)
-        completed = True
-    except KeyboardInterrupt:
-        print(f"\nshatterbox: interrupted after {sim.frames_done} frames; exporting what was done", file=sys.stderr)
-        code = 130
-    except Exception as exc:  # keep what was simulated: the files below are still written
-        print(f"\nshatterbox: error after {sim.frames_done} frames: {exc}; exporting what was done", file=sys.stderr)
-        code = 1
-    finally:
-        bar.close()
+    with bar:  # interrupted or failed, the files below are still written with the frames done
+        completed, code = simulate_frames(sim, frames, bar, add_frame, then="; exporting what was done")
     seconds = write_exports(log, sim, paths)
     for path, s in seconds.items():
         print(f"shatterbox: wrote {path} ({len(log)} frames, {s:.2f} s)", file=sys.stderr)

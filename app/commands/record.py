@@ -35,7 +35,7 @@ from sim.scene import SceneError
 from sim.scene.file import load_scene
 
 from app.commands.outputs import check_folder, claim
-from app.commands.run import apply_cli_overrides, build_simulation
+from app.commands.run import apply_cli_overrides, build_simulation, simulate_frames
 from app.render.video import FrameWriter
 from app.render.colours import COLOR_MODES  # noqa: F401  (Taichi-free: the CLI and the batch command take it from here)
 
@@ -174,37 +174,34 @@ def record_scene(args, on_frame=None, viewer=None) -> int:
         from app.render.viewers import OffscreenViewer
         viewer = OffscreenViewer(size=size, color_mode=args.color_mode)
     writer = None
-    render_s = encode_s = 0.0
-    first_render_s = None
+    timing = {"render_s": 0.0, "encode_s": 0.0, "first_render_s": None}
     completed, code = False, 0
     bar = tqdm(total=frames, unit="frame", disable=args.quiet or None, file=sys.stderr,
                desc=f"{scene.name} ({model.n_elements} elements, {sim.arch}) -> {out}")
-    try:
+
+    def render_frame():
+        if log is not None:
+            log.add(sim)
+        t0 = time.perf_counter()
+        viewer.begin()
+        viewer.draw(sim)
+        image = viewer.frame()
+        t1 = time.perf_counter()
+        writer.append(image)
+        timing["render_s"] += t1 - t0
+        if timing["first_render_s"] is None:  # opens the window and compiles the cell kernel
+            timing["first_render_s"] = t1 - t0
+        timing["encode_s"] += time.perf_counter() - t1
+        if on_frame is not None:
+            on_frame(writer.count, image)
+    try:  # interrupted or failed, the writer is closed and the summary written below
         writer = FrameWriter(kind, out, fps)
-        for _ in range(frames):
-            sim.step_frame()
-            sim.check_health()
-            if log is not None:
-                log.add(sim)
-            t0 = time.perf_counter()
-            viewer.begin()
-            viewer.draw(sim)
-            image = viewer.frame()
-            t1 = time.perf_counter()
-            writer.append(image)
-            render_s += t1 - t0
-            if first_render_s is None:  # opens the window and compiles the cell kernel
-                first_render_s = t1 - t0
-            encode_s += time.perf_counter() - t1
-            bar.update(1)
-            if on_frame is not None:
-                on_frame(writer.count, image)
-        completed = True
+        completed, code = simulate_frames(sim, frames, bar, render_frame, then="")
     except KeyboardInterrupt:
-        print(f"\nshatterbox: interrupted after {sim.frames_done} frames", file=sys.stderr)
+        print("\nshatterbox: interrupted before the first frame", file=sys.stderr)
         code = 130
-    except Exception as exc:  # keep what was recorded: the writer is closed and the summary written below
-        print(f"\nshatterbox: error after {sim.frames_done} frames: {exc}", file=sys.stderr)
+    except Exception as exc:  # noqa: BLE001  (the writer could not open)
+        print(f"\nshatterbox: error before the first frame: {exc}", file=sys.stderr)
         code = 1
     finally:
         bar.close()
@@ -237,9 +234,9 @@ def record_scene(args, on_frame=None, viewer=None) -> int:
                    video_path=str(out), video_kind=kind, video_frames=written, video_fps=fps,
                    video_size=list(size), color_mode=getattr(viewer, "color_mode", args.color_mode),
                    camera=_camera_summary(getattr(viewer, "camera", None)),
-                   render_time_per_frame_s=render_s / written if written else None,
-                   render_time_first_frame_s=first_render_s,
-                   encode_time_per_frame_s=encode_s / written if written else None)
+                   render_time_per_frame_s=timing["render_s"] / written if written else None,
+                   render_time_first_frame_s=timing["first_render_s"],
+                   encode_time_per_frame_s=timing["encode_s"] / written if written else None)
     spath = summary_path(kind, out)
     save_summary(spath, summary)
     if completed:

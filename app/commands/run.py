@@ -57,6 +57,26 @@ def build_simulation(scene, with_cells: bool = False):
     return model, sim, build_s
 
 
+def simulate_frames(sim, frames: int, bar, after_frame=None, then: str = "; writing what was done"):
+    """Step `frames` frames, health-checked, calling after_frame() after each and ticking the
+    progress bar: (completed, exit code). Ctrl-C (130) or an error (1) stops it with a message
+    (ending in `then`), so the caller still writes what was done."""
+    try:
+        for _ in range(frames):
+            sim.step_frame()
+            sim.check_health()
+            if after_frame is not None:
+                after_frame()
+            bar.update(1)
+        return True, 0
+    except KeyboardInterrupt:
+        print(f"\nshatterbox: interrupted after {sim.frames_done} frames{then}", file=sys.stderr)
+        return False, 130
+    except Exception as exc:  # keep what was simulated
+        print(f"\nshatterbox: error after {sim.frames_done} frames: {exc}{then}", file=sys.stderr)
+        return False, 1
+
+
 def run_scene(args) -> int:
     from tqdm import tqdm
 
@@ -72,25 +92,11 @@ def run_scene(args) -> int:
         Path(outputs["trajectory"]).parent.mkdir(parents=True, exist_ok=True)
         recorder = TrajectoryRecorder(Path(outputs["trajectory"]).parent)
         recorder.add(sim.state.to_numpy())
-    completed, code = False, 0
     bar = tqdm(total=frames, unit="frame", disable=args.quiet or None, file=sys.stderr,
                desc=f"{scene.name} ({model.n_elements} elements, {sim.arch})")
-    try:
-        for _ in range(frames):
-            sim.step_frame()
-            sim.check_health()
-            if recorder is not None:
-                recorder.add(sim.state.to_numpy())
-            bar.update(1)
-        completed = True
-    except KeyboardInterrupt:
-        print(f"\nshatterbox: interrupted after {sim.frames_done} frames; writing what was done", file=sys.stderr)
-        code = 130
-    except Exception as exc:  # keep what was simulated: the outputs below are still written
-        print(f"\nshatterbox: error after {sim.frames_done} frames: {exc}; writing what was done", file=sys.stderr)
-        code = 1
-    finally:
-        bar.close()
+    with bar:
+        completed, code = simulate_frames(sim, frames, bar, None if recorder is None else
+                                          lambda: recorder.add(sim.state.to_numpy()))
     snap = sim.snapshot()
     summary = sim.summary(snap)
     summary.update(completed=completed, build_time_s=build_s, scene_file=str(args.scene))

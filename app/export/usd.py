@@ -23,13 +23,12 @@ Omniverse read the transforms and primvars as they are.
 """
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from app.export.frames import ExportData
+from sim.measure.io import write_path_atomically
 
 DEBRIS_SHADE = 0.8
 
@@ -175,17 +174,9 @@ def write_usd(data: ExportData, path) -> Path:
     """Write the stage to path (.usd/.usdc crate, .usda text), atomically; returns the path."""
     path = Path(path)
     stage = build_stage(data)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
-    os.close(fd)
-    try:
-        args = {"format": "usdc"} if path.suffix.lower() == ".usd" else {}
+    args = {"format": "usdc"} if path.suffix.lower() == ".usd" else {}  # .usd could be either: crate
+
+    def export(tmp):
         if not stage.GetRootLayer().Export(tmp, args=args):
             raise OSError(f"USD could not write {path}")
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
-    return path
+    return write_path_atomically(path, export, suffix=path.suffix)

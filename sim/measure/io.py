@@ -20,13 +20,22 @@ _ZIP_EPOCH = (1980, 1, 1, 0, 0, 0)  # the earliest time a zip entry can carry: a
 
 def write_atomically(path, write) -> Path:
     """Call write(binary file) on a temporary file beside `path`, then move it into place."""
+    def write_file(tmp):
+        with open(tmp, "wb") as f:
+            write(f)
+    return write_path_atomically(path, write_file)
+
+
+def write_path_atomically(path, write, suffix: str = ".tmp") -> Path:
+    """Call write(temporary path) for a file beside `path` (named to end in `suffix`, for writers
+    that choose the format by extension), then move it into place; on any failure it is removed."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
+    os.close(fd)
     try:
-        with os.fdopen(fd, "wb") as f:
-            os.fchmod(f.fileno(), 0o644)  # mkstemp makes 0600; an output should read like any file
-            write(f)
+        write(tmp)
+        os.chmod(tmp, 0o644)  # mkstemp makes 0600; an output should read like any file
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
