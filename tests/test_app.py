@@ -110,6 +110,16 @@ def test_click_fires_a_ball_that_breaks_the_wall_while_recording(app):
     assert len(times) == rec["frames"] + 1 and np.abs(pos[-1] - pos[0]).max() > 1e-3
 
 
+def test_letter_keys_zoom_and_reset_the_view_in_the_real_window(app):
+    """GGUI drops digit and punctuation keys: Z, U and O are what the window gets."""
+    start = app.status()["camera"]["distance_m"]
+    app.key("z")
+    near = app.wait_for(lambda s: s["camera"]["distance_m"] < 0.99 * start)["camera"]["distance_m"]
+    app.key("o")
+    assert app.wait_for(lambda s: abs(s["camera"]["distance_m"] - start) < 1e-6 * start)
+    assert near < start
+
+
 def test_escape_quits_cleanly(app):
     before = app.status()["last_recording"]
     app.key("v")  # a recording under way: quitting must still close it into a file

@@ -88,6 +88,23 @@ def test_map_edits_and_a_bad_map_keep_the_app_going(box, tmp_path):
     assert box.messages[-1].error
 
 
+def test_next_map_key_cycles_through_the_maps_folder(box, tmp_path):
+    from PIL import Image
+    maps = tmp_path / "maps"
+    maps.mkdir()
+    for name, value in (("a_hard.png", 0), ("b_brittle.png", 255)):
+        Image.new("L", (16, 16), value).save(maps / name)
+    box.maps_dir, box._next_map = maps, -1
+    hard = []
+    for _ in range(3):
+        box.load_next_sample_map()
+        hard.append(bool(box.sim.grouping.hard_elements.all()))
+    assert hard == [True, False, True]  # a, b, then a again
+    box.maps_dir = tmp_path / "none"
+    box.load_next_sample_map()
+    assert box.messages[-1].error and "no maps" in box.messages[-1].text
+
+
 def test_sliders_regroup_in_place(box):
     pos0 = box.sim.state.elem_pos.to_numpy().copy()
     box.edit_map("clear")
@@ -156,7 +173,7 @@ def test_every_key_runs_its_table_action_and_the_help_lists_it():
     import taichi as ti
     from app.sandbox.actions import ACTIONS, BY_KEY, help_lines, help_text, run_key
     from app.sandbox.sandbox import KEYS, Sandbox
-    keys = [k for a in ACTIONS for k in a.keys]
+    keys = [k for a in ACTIONS for k in (*a.keys, *a.aliases)]
     assert len(keys) == len(set(keys)) == len(BY_KEY), "a key belongs to one action"
     ggui_names = {v for n, v in vars(ti.ui).items() if n.isupper() and isinstance(v, str)}
     help_keys = [k for k, _ in help_lines()]
@@ -168,7 +185,15 @@ def test_every_key_runs_its_table_action_and_the_help_lists_it():
             box = Calls()
             assert run_key(box, key)
             assert box.calls == [(a.method, (*a.args, i) if len(a.keys) > 1 else a.args)]
-    assert not run_key(Calls(), "q") and KEYS == help_lines()
+        for alias in a.aliases:  # a letter runs it as its first key does
+            box = Calls()
+            assert run_key(box, alias) and box.calls == [(a.method, (*a.args, 0) if len(a.keys) > 1 else a.args)]
+    # GGUI delivers no digit or punctuation keys: each action on one has a letter too
+    for a in ACTIONS:
+        if any(len(k) == 1 and not k.isalpha() and k != " " for k in a.keys):
+            assert a.aliases and all(k.isalpha() and len(k) == 1 for k in a.aliases) or a.method == "load_sample_map"
+    assert "j" in BY_KEY and BY_KEY["j"].method == "load_next_sample_map"
+    assert not run_key(Calls(), "w") and KEYS == help_lines()
     # the keys the app window tests and the tour press (xdotool names, as GGUI reports them)
     for key in ("s", "p", "f", "v", "m", " ", "]", "Escape"):
         assert key in BY_KEY
@@ -215,7 +240,7 @@ def test_the_panel_draws_every_table_widget_and_clicks_run_them(box, tmp_path):
     assert drawn - table == {("button", "1: arch")}  # every other button and checkbox is a row of the table
     assert table <= drawn
     distance, paused = box.orbit.distance_m, box.controls.paused
-    panel.draw(box, FakeGui(click={"zoom in (=)", "paused (Space)"}))
+    panel.draw(box, FakeGui(click={"zoom in (Z or =)", "paused (Space)"}))
     assert box.orbit.distance_m < distance and box.controls.paused != paused
     box.toggle_pause()
     box.reset_view()

@@ -5,8 +5,10 @@ buttons and checkboxes (app/sandbox/panel.py draws one per action with a widget,
 `widget_label`) and the help (`help_lines`: the H overlay and `shatterbox app --help`). A key
 therefore cannot exist without its help line, nor a button without its key.
 
-Key names are GGUI's, which are plain strings (`ti.ui.SPACE` is " ", `ti.ui.LEFT` is "Left"), and
-a Sandbox method is named, not imported: this module needs neither Taichi nor the sandbox, so the
+Key names are GGUI's, which are plain strings (`ti.ui.SPACE` is " ", `ti.ui.LEFT` is "Left"). GGUI
+(Taichi 1.7) delivers no key events for digits or punctuation (checked: xdotool keys 1, 5, 0, =, -,
+[ and ] under Xvfb reach no `get_events`, z and a do), so every action on such a key also has a
+letter (`aliases`) that does reach the app. A Sandbox method is named, not imported: this module needs neither Taichi nor the sandbox, so the
 command line can print the help.
 """
 from __future__ import annotations
@@ -40,12 +42,14 @@ class Action:
     checked: str = ""      # checkbox: the `Controls` attribute it shows ticked
     help: str = ""         # the help line, where the label alone is too terse
     button_args: tuple | None = None   # a click's own arguments, where a click should do more than a key press
+    aliases: tuple = ()    # letters that run it as its first key does (GGUI drops digit and punctuation keys)
 
     @property
     def key_name(self) -> str:
-        """How the help and the labels write the keys: "Space", "N", "1-9"."""
+        """How the help and the labels write the keys: "Space", "N", "1-9", "Z or =" (a letter first)."""
         names = [KEY_NAMES.get(k, k.upper()) for k in self.keys]
-        return names[0] if len(names) == 1 else f"{names[0]}-{names[-1]}"
+        own = names[0] if len(names) == 1 else f"{names[0]}-{names[-1]}"
+        return " or ".join([a.upper() for a in self.aliases] + [own])
 
     @property
     def widget_label(self) -> str:
@@ -55,7 +59,7 @@ class Action:
         """Call the action's Sandbox method on `box` (for `key`, or for a click on its widget)."""
         args = self.button_args if clicked and self.button_args is not None else self.args
         if len(self.keys) > 1:
-            args = (*args, self.keys.index(key))
+            args = (*args, self.keys.index(key) if key in self.keys else 0)
         return getattr(box, self.method)(*args)
 
 
@@ -88,24 +92,25 @@ ACTIONS = (
            checked="paint_mode", help="paint mode: LMB drag paints the map"),
     Action(("b",), "brush paints hard", "toggle_brush", widget="checkbox", section="brittleness map",
            checked="brush_hard", help="brush: hard / brittle"),
-    Action(("[",), "brush smaller", "resize_brush", (1 / 1.25,)),
-    Action(("]",), "brush larger", "resize_brush", (1.25,)),
+    Action(("[",), "brush smaller", "resize_brush", (1 / 1.25,), aliases=("q",)),
+    Action(("]",), "brush larger", "resize_brush", (1.25,), aliases=("e",)),
     Action(("c",), "clear", "edit_map", ("clear",), "button", "brittleness map", help="map: clear (all brittle)"),
     Action(("i",), "invert", "edit_map", ("invert",), "button", "brittleness map", help="map: invert"),
     Action(("l",), "fill", "edit_map", ("fill",), "button", "brittleness map", help="map: fill (all hard)"),
     # the panel lists the maps found as buttons of their own (their names are only known at run time)
     Action(tuple("123456789"), "load map", "load_sample_map", help="load the n-th map of maps/"),
+    Action(("j",), "next map of maps/", "load_next_sample_map", help="load the next map of maps/ (after the last: the first)"),
     Action(("k",), "save map PNG", "save_map", widget="button", section="brittleness map",
            help="save the painted map as a PNG in recordings/"),
     # the view
     Action(("m",), "next colour mode", "next_colour_mode", widget="button"),
-    Action(("=",), "zoom in", "zoom", (1 / ZOOM_STEP,), "button"),
-    Action(("-",), "zoom out", "zoom", (ZOOM_STEP,), "button"),
+    Action(("=",), "zoom in", "zoom", (1 / ZOOM_STEP,), "button", aliases=("z",)),
+    Action(("-",), "zoom out", "zoom", (ZOOM_STEP,), "button", aliases=("u",)),
     _turn("orbit left", 1.0, 0.0, "Left"),
     _turn("orbit right", -1.0, 0.0, "Right"),
     _turn("look from above", 0.0, 1.0, "Up"),
     _turn("look from below", 0.0, -1.0, "Down"),
-    Action(("0",), "reset view", "reset_view", widget="button"),
+    Action(("0",), "reset view", "reset_view", widget="button", aliases=("o",)),
     Action(("v",), "record MP4 / stop", "toggle_recording", widget="button",
            help="start / stop recording an MP4 into recordings/"),
     Action(("s",), "screenshot", "request_screenshot", widget="button", help="screenshot into recordings/"),
@@ -113,7 +118,7 @@ ACTIONS = (
     Action(("Escape",), "quit", "quit"),
 )
 
-BY_KEY = {key: action for action in ACTIONS for key in action.keys}   # tests check no key is used twice
+BY_KEY = {key: action for action in ACTIONS for key in (*action.keys, *action.aliases)}   # tests check no key is used twice
 
 
 def run_key(box, key) -> bool:

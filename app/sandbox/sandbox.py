@@ -129,6 +129,7 @@ class Sandbox:
         self.recorder = None
         self.exports = tuple(e.lower().lstrip(".") for e in exports)  # each recording also bakes these files
         self._export_log = None
+        self._next_map = -1                # the last map of maps/ loaded by J
         self._record_viewer = None
         self.last_recording = None
         self.last_screenshot = None
@@ -369,6 +370,15 @@ class Sandbox:
             self.load_map(maps[index])
         else:
             self.say(f"there is no map {index + 1} in {self.maps_dir}/ ({len(maps)} maps)", error=True)
+
+    def load_next_sample_map(self):
+        """Load the map after the last one loaded from the maps folder (the first, to begin with)."""
+        maps = self.sample_maps()
+        if not maps:
+            self.say(f"there are no maps in {self.maps_dir}/", error=True)
+            return
+        self._next_map += 1
+        self.load_sample_map(self._next_map % len(maps))
 
     def save_map(self):
         path = self.out_dir / f"map_{time.strftime('%Y%m%d-%H%M%S')}.png"
