@@ -8,7 +8,8 @@
     shatterbox export SCENE.toml [--out NAME.glb|.gltf|.usd|.usdc|.usda ...] [--color-mode MODE]
                    [--debris|--no-debris] [run's --frames, --arch, --precision, --map, --set, --summary,
                    --trajectory, --overwrite]
-    shatterbox batch BATCH.toml [--jobs N] [--out DIR] [--quiet] [--overwrite]
+    shatterbox batch BATCH.toml [--jobs N] [--out DIR] [--quiet] [--overwrite] [--executor local|ray]
+                   [--address ADDR]
     shatterbox app [SCENE.toml] [--map IMG] [--size WxH] [--paused] [--out-dir DIR] [--maps-dir DIR] [--export glb|usd]
                    [--status-file JSON] [--arch ...] [--precision ...] [--set ...]
 
@@ -139,7 +140,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_overwrite_arg(exp, "an existing --out, --summary or --trajectory file")
     exp.set_defaults(handler=_cmd_export)
 
-    from app.commands.batch import positive_int
+    from app.commands.batch import EXECUTORS, positive_int
     bat = sub.add_parser("batch", help="record many runs (scenes, maps, parameter sweeps) from a batch file, "
                                        "with a contact sheet and a summary table",
                          description="Record every run of a TOML batch file (see docs/batch.md), each in its own "
@@ -155,6 +156,13 @@ def build_parser() -> argparse.ArgumentParser:
     bat.add_argument("--overwrite", action="store_true",
                      help="re-record every run, replacing what an earlier batch left in the output folder "
                           "(default: keep the runs it finished with the same settings, record the others)")
+    bat.add_argument("--executor", choices=EXECUTORS, default="local",
+                     help="where the runs execute: local (child processes of this one, the default) or ray "
+                          "(Ray tasks: a local Ray sized by --jobs, or the cluster --address names; needs "
+                          "pip install 'shatterbox[cluster]')")
+    bat.add_argument("--address", metavar="ADDR", default=None,
+                     help="with --executor ray, join this running Ray cluster (auto, HOST:PORT or "
+                          "ray://HOST:10001) instead of starting a local Ray; see docs/batch.md")
     bat.set_defaults(handler=_cmd_batch)
 
     from app.sandbox.actions import help_text

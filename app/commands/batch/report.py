@@ -18,6 +18,10 @@ from app.commands.batch.spec import PATH_KEYS, display, toml_value
 TABLE_COLUMNS = ("elements", "bonds", "bonds_broken", "fragment_count", "largest_fragment",
                  "largest_fragment_fraction", "shape_iou", "levels", "strategy", "video_frames", "sim_time_s",
                  "wall_time_s", "build_time_s", "render_time_per_frame_s")
+# the columns the simulation decides: equal for the same batch whichever executor ran it (no times, no paths)
+PHYSICS_COLUMNS = ("run", "status", "exit_code", "elements", "bonds", "bonds_broken", "fragment_count",
+                   "largest_fragment", "largest_fragment_fraction", "shape_iou", "levels", "strategy", "video_frames",
+                   "sim_time_s")
 
 
 def table_rows(result) -> list[dict]:

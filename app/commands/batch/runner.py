@@ -1,5 +1,7 @@
 """Running a batch: each run its own process, `python -m app record ARGS...` (exactly `shatterbox
-record`), `jobs` at once, with a progress bar; Ctrl-C (or SIGTERM) stops the running runs.
+record`), `jobs` at once, with a progress bar; Ctrl-C (or SIGTERM) stops the running runs. Where
+the processes run is the executor's business (executors.py): child processes of this one (`local`),
+or Ray tasks on a Ray cluster (`ray`, ray_executor.py); this loop is the same for both.
 
 A process per run: Taichi is initialised once per process, and a crash then ends only its own run.
 Its video's last frame is saved as `<run>.final.png`, for the contact sheet. Each run gets
@@ -19,7 +21,6 @@ import json
 import os
 import re
 import signal
-import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
@@ -28,11 +29,11 @@ from typing import Optional
 
 from sim.scene import SceneError
 
+from app.commands.batch.executors import ExecutorError, make_executor
 from app.commands.batch.report import report, write_outputs
 from app.commands.batch.runs import Batch, BatchRun, load_batch
 
 POLL_S = 0.1
-STOP_GRACE_S = 60.0   # how long an interrupted run may take to close its video and write its summary
 ERROR_TAIL_LINES = 6
 
 
@@ -69,53 +70,56 @@ class BatchResult:
         return 130 if self.interrupted else 1 if self.failed else 0
 
 
-@dataclass
-class _Job:
-    run: BatchRun
-    proc: subprocess.Popen
-    log: object
-    started: float
-
-
 def batch_command(args) -> int:
-    """`shatterbox batch BATCH.toml [--jobs N] [--out DIR] [--quiet]`; returns the exit code."""
+    """`shatterbox batch BATCH.toml [--jobs N] [--out DIR] [--quiet] [--executor local|ray] [--address ADDR]`;
+    returns the exit code."""
     batch = load_batch(args.batch, out=args.out)
-    result = run_batch(batch, jobs=args.jobs, progress=not args.quiet, overwrite=args.overwrite)
+    try:
+        result = run_batch(batch, jobs=args.jobs, progress=not args.quiet, overwrite=args.overwrite,
+                           executor=args.executor, address=args.address)
+    except ExecutorError as exc:
+        print(f"shatterbox: error: {exc}", file=sys.stderr)
+        return 2
     print(report(result), file=sys.stderr)
     return result.exit_code
 
 
-def run_batch(batch: Batch, jobs: int = 1, progress: bool = True, overwrite: bool = False) -> BatchResult:
+def run_batch(batch: Batch, jobs: int = 1, progress: bool = True, overwrite: bool = False,
+              executor="local", address: Optional[str] = None) -> BatchResult:
     """Record every run (`jobs` at once) but those an earlier batch finished in the same folder
-    (all of them with `overwrite`), then write the table and the contact sheet."""
+    (all of them with `overwrite`), then write the table and the contact sheet. executor: 'local'
+    (child processes), 'ray' (Ray tasks; `address` joins a running cluster, else a local Ray is
+    started), or an executor object (executors.py); ExecutorError when it cannot start."""
     from tqdm import tqdm
 
     if jobs < 1:
         raise ValueError(f"jobs must be >= 1, got {jobs}")
+    executor = make_executor(executor, jobs, address)  # before anything is written: a missing Ray says so first
     _make_out_dir(batch)
     done = [] if overwrite else _finished_earlier(batch)
     kept = [r.run for r in done]
     if kept:
         print(f"shatterbox: keeping {len(kept)} run(s) an earlier batch finished in {batch.out} "
               f"(--overwrite re-records them): {', '.join(run.name for run in kept)}", file=sys.stderr)
-    env = _job_env(jobs)
     pending, running = [run for run in batch.runs if all(run is not k for k in kept)], []
     interrupted = False
     t0 = time.perf_counter()
     bar = tqdm(total=len(pending), unit="run", desc=f"batch {batch.name}", file=sys.stderr,
                disable=not progress or None)
-    with _sigterm_as_ctrl_c():
+    with contextlib.ExitStack() as started, _sigterm_as_ctrl_c():
         try:
+            if pending:  # a Ray executor starts (or joins) Ray here, and shuts it down on leaving
+                started.enter_context(executor)
             while pending or running:
                 while pending and len(running) < jobs:
-                    running.append(_start(pending.pop(0), env))
+                    running.append(_start(executor, pending.pop(0)))
                 time.sleep(POLL_S)
-                for job in [j for j in running if j.proc.poll() is not None]:
+                for job in [j for j in running if j.done()]:
                     running.remove(job)
                     done.append(_finish(job))
                     bar.update(1)
                     if done[-1].status != "ok":
-                        bar.write(f"shatterbox: run {job.run.name} failed (exit code {job.proc.returncode}); "
+                        bar.write(f"shatterbox: run {job.run.name} failed (exit code {job.exit_code}); "
                                   f"log: {job.run.log}", file=sys.stderr)
                         bar.set_postfix(failed=sum(r.status != "ok" for r in done))
         except KeyboardInterrupt:
@@ -206,29 +210,10 @@ def _make_out_dir(batch: Batch):
         raise SceneError(f"the output folder {str(batch.out)!r} is not writable", batch.source, "batch.out")
 
 
-def _job_env(jobs: int) -> dict:
-    """The environment of every run: its share of the CPU threads, and this very `app` package."""
-    env = dict(os.environ)
-    threads = str(max(1, (os.cpu_count() or 1) // jobs))
-    env["SHATTERBOX_CPU_THREADS"] = threads
-    env.setdefault("LP_NUM_THREADS", threads)  # lavapipe's render threads (software Vulkan)
-    env["PYTHONUNBUFFERED"] = "1"  # a live log, to follow a long run
-    package_root = str(Path(__file__).resolve().parents[3])  # the folder that holds `app`, from any cwd
-    env["PYTHONPATH"] = os.pathsep.join(p for p in (package_root, env.get("PYTHONPATH")) if p)
-    return env
-
-
-def _start(run: BatchRun, env: dict) -> _Job:
+def _start(executor, run: BatchRun):
     for stale in (run.summary, run.final_frame):  # a re-run must not report an old run's results
         stale.unlink(missing_ok=True)
-    log = open(run.log, "w", encoding="utf-8")
-    command = [sys.executable, "-m", "app", *run.record_argv()]
-    log.write(command_line(run) + "\n")
-    log.flush()
-    # a session of its own: Ctrl-C reaches the batch only, which then stops each run once
-    proc = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
-                            start_new_session=True)
-    return _Job(run, proc, log, time.perf_counter())
+    return executor.start(run, command_line(run))
 
 
 def _quote(arg: str) -> str:
@@ -237,27 +222,27 @@ def _quote(arg: str) -> str:
 
 def _stop(running: list):
     for job in running:
-        if job.proc.poll() is None:
-            job.proc.send_signal(signal.SIGINT)  # record closes its video and writes its summary
-    deadline = time.monotonic() + STOP_GRACE_S
+        job.interrupt()  # record closes its video and writes its summary
+    deadline = time.monotonic() + max((job.grace_s for job in running), default=0.0)
     for job in running:
         try:
-            job.proc.wait(timeout=max(0.1, deadline - time.monotonic()))
-        except (subprocess.TimeoutExpired, KeyboardInterrupt):
-            job.proc.kill()
-            job.proc.wait()
+            stopped = job.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except KeyboardInterrupt:  # a second Ctrl-C: no more waiting
+            stopped = False
+        if not stopped:
+            job.kill()
 
 
-def _finish(job: _Job, interrupted: bool = False) -> RunResult:
-    job.log.close()
-    code = job.proc.returncode
+def _finish(job, interrupted: bool = False) -> RunResult:
+    job.close()
+    code = job.exit_code
     _save_final_frame(job.run)
     summary = _read_summary(job.run)
     if code == 0 and summary is not None and summary.get("completed"):
         status = "ok"
     else:
         status = "interrupted" if interrupted or code == 130 else "failed"
-    error = "" if status == "ok" else _error_tail(job.run.log, code)
+    error = "" if status == "ok" else job.failure or _error_tail(job.run.log, code)
     return RunResult(job.run, status, code, error, summary, time.perf_counter() - job.started)
 
 
