@@ -8,7 +8,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 # rank of each part; a part may import parts of lower rank only (and itself)
 SIM = {"scene": 0, "build": 1, "fracture": 2, "step": 2, "measure": 2, "simulation": 3, "grouping": 3, "__init__": 4}
-APP = {"render": 0, "sandbox": 1, "commands": 2, "cli": 3, "__main__": 3, "__init__": 3}
+APP = {"render": 0, "export": 1, "sandbox": 2, "commands": 3, "cli": 4, "__main__": 4, "__init__": 4}
 
 
 def part(package: str, path: Path) -> str:
@@ -41,7 +41,7 @@ def test_nothing_imports_upward(package, ranks):
 
 
 @pytest.mark.parametrize("folder", ["sim/scene", "sim/build", "sim/fracture", "sim/step", "sim/measure",
-                                    "app/commands", "app/render", "app/sandbox"])
+                                    "app/commands", "app/render", "app/sandbox", "app/export"])
 def test_each_folder_says_what_lives_there(folder):
     doc = ast.get_docstring(ast.parse((ROOT / folder / "__init__.py").read_text()))
     assert doc and 1 <= len(doc.strip().splitlines()) <= 2

@@ -1,8 +1,5 @@
-"""Exporting a simulation into files other tools read: glTF 2.0 (.glb, .gltf) and USD (.usd,
-.usdc, .usda). `FrameLog` gathers the frames of a run (app/export/frames.py); `write_export`
-writes them in the format the path's extension names (app/export/gltf.py, app/export/usd.py);
-`python -m app.export.check FILE` runs the formats' own validators (app/export/check.py).
-"""
+"""Baking a run's frames into files other tools read: glTF 2.0 (.glb, .gltf) and USD (.usd, .usdc,
+.usda); frames.py gathers them, gltf.py and usd.py write, check.py validates, read.py reads back."""
 from __future__ import annotations
 
 import time
