@@ -7,33 +7,13 @@ is free only when the video and its summary both are.
 """
 from __future__ import annotations
 
-import itertools
 import os
 import sys
 from pathlib import Path
 from typing import Callable, Iterable
 
+from sim.measure.io import free_path, numbered, taken  # noqa: F401  (the numbering lives with the writers)
 from sim.scene import SceneError
-
-
-def taken(path: Path) -> bool:
-    """Something an earlier run wrote is there: a file, or a folder with anything in it."""
-    if path.is_dir():
-        return any(path.iterdir())
-    return path.exists() or path.is_symlink()
-
-
-def numbered(path: Path, number: int) -> Path:
-    """'recordings/default.mp4', 2 -> 'recordings/default-2.mp4' (a folder: 'frames' -> 'frames-2')."""
-    return path.with_name(f"{path.stem}-{number}{path.suffix}")
-
-
-def free_path(path: Path, companions: Callable[[Path], Iterable[Path]] = lambda p: ()) -> Path:
-    """`path`, or the first numbered variant for which neither it nor its companions are taken."""
-    for candidate in itertools.chain([path], (numbered(path, n) for n in itertools.count(2))):
-        if not any(taken(p) for p in (candidate, *companions(candidate))):
-            return candidate
-    raise AssertionError("unreachable")  # itertools.count never ends
 
 
 def claim(path, overwrite: bool, note=None, companions: Callable[[Path], Iterable[Path]] = lambda p: ()) -> Path:

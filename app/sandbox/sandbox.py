@@ -403,7 +403,7 @@ class Sandbox:
         if self.recorder is not None:
             self.stop_recording()
             return
-        from app.commands.outputs import free_path
+        from sim.measure.io import free_path
         from app.render.video import FrameWriter
         from app.render.viewers import OffscreenViewer
         # two recordings in one second get -2, -3 ...: an earlier one (or its exports) is never replaced

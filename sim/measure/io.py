@@ -1,21 +1,44 @@
 """Writing what a run produced: final state and per-frame trajectory (numpy .npz), summary JSON.
 
-Every file is written to a temporary file beside it and moved into place, so a crash or Ctrl-C never
-leaves half a file; the .npz files are byte for byte the same for the same arrays (no time stamps
-in them), so two runs of a scene can be compared by their bytes.
+An output never replaces an earlier one by accident: `free_path` finds the next free numbered
+name (`default-2.mp4`). Every file is written to a temporary file beside it and moved into place,
+so a crash or Ctrl-C never leaves half a file; the .npz files are byte for byte the same for the
+same arrays (no time stamps in them), so two runs of a scene can be compared by their bytes.
 """
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import os
 import tempfile
 import zipfile
 from pathlib import Path
+from typing import Callable, Iterable
 
 import numpy as np
 
 _ZIP_EPOCH = (1980, 1, 1, 0, 0, 0)  # the earliest time a zip entry can carry: a fixed stamp
+
+
+def taken(path: Path) -> bool:
+    """Something an earlier run wrote is there: a file, or a folder with anything in it."""
+    if path.is_dir():
+        return any(path.iterdir())
+    return path.exists() or path.is_symlink()
+
+
+def numbered(path: Path, number: int) -> Path:
+    """'recordings/default.mp4', 2 -> 'recordings/default-2.mp4' (a folder: 'frames' -> 'frames-2')."""
+    return path.with_name(f"{path.stem}-{number}{path.suffix}")
+
+
+def free_path(path: Path, companions: Callable[[Path], Iterable[Path]] = lambda p: ()) -> Path:
+    """`path`, or the first numbered variant for which neither it nor its companions are taken."""
+    for candidate in itertools.chain([path], (numbered(path, n) for n in itertools.count(2))):
+        if not any(taken(p) for p in (candidate, *companions(candidate))):
+            return candidate
+    raise AssertionError("unreachable")  # itertools.count never ends
 
 
 def write_atomically(path, write) -> Path:
