@@ -20,9 +20,12 @@ growth since the warm-up, the actions done by kind, and every error: a line the 
 `passed` is growth < --max-growth-mb (100) with no error. Exit status 0 when passed, 1 otherwise.
 Needs Xvfb, xdotool and Vulkan (Debian: xvfb xdotool mesa-vulkan-drivers libvulkan1).
 
-On software Vulkan (Mesa 22.3 lavapipe) it does not pass: the app's memory grows ~6 MB/s, ~0.3 MB
-per GGUI draw call per frame, whatever the app does (bench/ggui_draw_leak.py shows it without the
-app).
+On Mesa 22.3 lavapipe (Debian 12's) it does not pass: the app's memory grows ~6 MB/s, ~0.3 MB per
+GGUI draw call per frame, whatever the app does (bench/ggui_draw_leak.py shows it without the app;
+bench/results/app_soak_mesa22.json: +3731 MB). On Mesa 25.0 (bookworm-backports, which .ci/run
+installs) it passes: +80.7 MB after the warm-up in 10 minutes, 408 actions, no error
+(bench/results/app_soak.json, 2026-12-16); the ~7.5 MB/min left is what GGUI still keeps per draw
+on Mesa 25 (0.004 MB per draw call per frame).
 """
 from __future__ import annotations
 
@@ -38,7 +41,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from bench.results_io import RESULTS, stamped  # noqa: E402
+from bench.results_io import RESULTS, mesa_version, stamped  # noqa: E402
 from tests.tools.xdriver import AppDriver, VirtualDisplay  # noqa: E402
 
 ERROR_WORDS = ("error", "traceback", "segmentation fault", "exception")
@@ -266,7 +269,7 @@ def main(argv=None):
     duration_s = (app.samples[-1][0] if app.samples else 0.0) - startup_s
     growth = None if rss_warm is None or rss_end is None else round(rss_end - rss_warm, 1)
     result = stamped(**{
-        "scene": args.scene, "window_size": list(size),
+        "scene": args.scene, "window_size": list(size), "mesa_vulkan_drivers": mesa_version(),
         "startup_s": round(startup_s, 1), "duration_s": round(duration_s, 1), "rounds": rounds,
         "actions": dict(app.actions), "actions_total": sum(app.actions.values()),
         "rss_start_mb": rss_start, "rss_after_warmup_mb": rss_warm,

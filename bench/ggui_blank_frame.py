@@ -4,8 +4,9 @@ with the viewer's warm-up renders (app/render/viewers.py WARMUP_RENDERS) and wit
 
     python bench/ggui_blank_frame.py [--windows 30] [--frames 4] [--arch cpu] [--out bench/results/ggui_blank_frame.json]
 
-On software Vulkan (Mesa 22.3 lavapipe) with Taichi on cpu, a window's second render comes out
-blank now and then; the warm-ups throw the first two away.
+On software Vulkan with Taichi on cpu, a window's second render comes out blank now and then, on
+Mesa 22.3 lavapipe (12 of 30 windows) and Mesa 25.0 alike (26 of 40, 2026-12-16): GGUI's, not the
+driver's; the warm-ups throw the first two away (0 blank frames in either).
 """
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from bench.results_io import RESULTS, stamped, write_results  # noqa: E402
+from bench.results_io import RESULTS, mesa_version, stamped, write_results  # noqa: E402
 
 
 def count_blank(sim, windows: int, frames: int, warmups: int) -> dict:
@@ -52,7 +53,7 @@ def main(argv=None):
     scene = Scene(wall=WallSpec(size_m=(1.0, 1.0, 0.08), elements=800, element_radius_m=0.0233, settle_s=0.0))
     sim = Simulation(build_model(scene, with_cells=True), arch=args.arch)
     runs = [count_blank(sim, args.windows, args.frames, w) for w in (0, 2)]
-    write_results(args.out, stamped(arch=args.arch, runs=runs))
+    write_results(args.out, stamped(arch=args.arch, mesa_vulkan_drivers=mesa_version(), runs=runs))
 
 
 if __name__ == "__main__":

@@ -11,7 +11,9 @@ a frame for 0, 1 and 4 draws). heaptrack puts the allocations on lavapipe's queu
 libvulkan_lvp.so; Mesa 22.3 compiles a shader variant with the uniforms inlined at each pipeline
 bind (lvp_execute.c, update_inline_shader_state) and neither caches nor frees it, which fits.
 Nothing on the app's side frees it: memory grows with draw calls x frames, whatever is drawn.
-Writes the MB per frame of each case.
+Mesa 25.0 (Debian bookworm-backports, which .ci/run installs) does not leak: 0.000, 0.004 and
+0.016 MB a frame (2026-12-16; bench/results/ggui_draw_leak.json, Mesa 22.3's in
+ggui_draw_leak_mesa22.json). Writes the MB per frame of each case.
 """
 from __future__ import annotations
 
@@ -23,7 +25,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from bench.results_io import RESULTS, stamped, write_results  # noqa: E402
+from bench.results_io import RESULTS, mesa_version, stamped, write_results  # noqa: E402
 
 CASE = """
 import sys, numpy as np, taichi as ti
@@ -67,9 +69,7 @@ def main(argv=None):
     args = p.parse_args(argv)
     import taichi
     cases = [run_case(d, args.frames) for d in (0, 1, 4)]
-    mesa = subprocess.run(["dpkg-query", "-W", "-f", "${Version}", "mesa-vulkan-drivers"], capture_output=True,
-                          text=True).stdout or None
-    write_results(args.out, stamped(taichi=".".join(map(str, taichi.__version__)), mesa_vulkan_drivers=mesa,
+    write_results(args.out, stamped(taichi=".".join(map(str, taichi.__version__)), mesa_vulkan_drivers=mesa_version(),
                                     cases=cases))
 
 

@@ -19,6 +19,17 @@ def stamped(**data) -> dict:
     return {"machine": f"{machine()}, {os.cpu_count()} cores", "date": time.strftime("%Y-%m-%d", time.gmtime()), **data}
 
 
+def mesa_version():
+    """The installed Debian mesa-vulkan-drivers (lavapipe) version, None elsewhere: GGUI's results
+    on software Vulkan depend on it."""
+    import subprocess
+    try:
+        return subprocess.run(["dpkg-query", "-W", "-f", "${Version}", "mesa-vulkan-drivers"], capture_output=True,
+                              text=True).stdout or None
+    except OSError:
+        return None
+
+
 def write_results(path, data: dict) -> Path:
     """Write data as indented JSON to path (making its folder) and print it; returns the path."""
     path = Path(path)

@@ -36,9 +36,9 @@ LIGHT_POS = (-1.5, 1.8, 2.6)    # upper left, in front of the wall: front, top a
 LIGHT_COLOUR = (0.75, 0.75, 0.75)
 
 # GGUI 1.7 on lavapipe intermittently renders a window's second frame blank (background only):
-# with Taichi on cpu, 1-40 % of fresh windows of the 800-cell test wall, never another frame, none
-# with Taichi on vulkan (bench/ggui_blank_frame.py, 2026-12-16); the first two renders of a model
-# are done and thrown away (then 0 blank frames in 30 windows x 4 frames)
+# with Taichi on cpu, 1-65 % of fresh windows of the 800-cell test wall, never another frame, none
+# with Taichi on vulkan, on Mesa 22.3 and 25.0 alike (bench/ggui_blank_frame.py, 2026-12-16); the
+# first two renders of a model are done and thrown away (then 0 blank frames in 30 + 40 windows x 4)
 WARMUP_RENDERS = 2
 
 NO_VULKAN = ("GGUI offscreen rendering needs a Vulkan driver (Debian: apt-get install mesa-vulkan-drivers "
