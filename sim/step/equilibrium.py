@@ -20,6 +20,14 @@ from sim.build.stiffness import bonded_stiffness
 # factorisation but saves CG iterations (10^5 elements: 2 levels, 24 iterations to 1e-10, against
 # 65 with 3 levels and a 1128-unknown coarse level)
 COARSE_FRACTION, COARSE_MIN, COARSE_MAX = 1.0 / 16.0, 600, 6000
+# Plain (unsmoothed) aggregation with the rigid modes as they are, one forward block Gauss-Seidel
+# sweep before the coarse solve and one backward after (a symmetric V-cycle, as CG needs). On the
+# 10^5 wall, against pyamg's defaults (smoothed prolongation, candidates improved by relaxation,
+# symmetric sweeps): setup 10.4 -> 0.9 s, 23 -> 39 iterations at 0.46 s instead of 1.0 s, 33.8 ->
+# 18.8 s in all, the same solution to 1e-10 (python bench/equilibrium_solver.py, 2026-12-16)
+AMG_OPTIONS = dict(smooth=None, improve_candidates=None, coarse_solver="splu",
+                   presmoother=("block_gauss_seidel", {"sweep": "forward"}),
+                   postsmoother=("block_gauss_seidel", {"sweep": "backward"}))
 
 
 def rigid_modes(model) -> np.ndarray:
@@ -51,7 +59,7 @@ def static_equilibrium(model, gravity, rtol: float = 1e-10):
 
     K q = f by conjugate gradients preconditioned with smoothed-aggregation algebraic multigrid
     (pyamg) on the symmetrically scaled system (rotations and translations differ by r^2 in
-    stiffness): 10^5 elements in ~40 s where Jacobi-preconditioned CG took ~7 min."""
+    stiffness): 10^5 elements in ~20 s where Jacobi-preconditioned CG took ~7 min."""
     import pyamg
     n = model.n_elements
     scaled = bonded_stiffness(model)
@@ -62,7 +70,8 @@ def static_equilibrium(model, gravity, rtol: float = 1e-10):
     load[:, :3] = model.elem_mass[:, None] * np.asarray(gravity, dtype=np.float64)
     with one_blas_thread():
         solver = pyamg.smoothed_aggregation_solver(scaled, B=rigid_modes(model) / scale[:, None],
-                                                   max_coarse=int(np.clip(COARSE_FRACTION * n, COARSE_MIN, COARSE_MAX)), coarse_solver="splu")
+                                                   max_coarse=int(np.clip(COARSE_FRACTION * n, COARSE_MIN, COARSE_MAX)),
+                                                   **AMG_OPTIONS)
         residuals = []
         q = solver.solve(load.ravel() * scale, tol=rtol, accel="cg", maxiter=2000, residuals=residuals)
     if residuals[-1] > rtol * residuals[0] * 10.0:
