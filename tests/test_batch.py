@@ -56,6 +56,24 @@ def shatterbox_batch(path, *flags, timeout=300):
                           capture_output=True, text=True, timeout=timeout)
 
 
+def interrupted_batch(folder, out, *flags, **popen):
+    """Start the two-run sweep at 400 frames (long enough that the Ctrl-C lands mid-run even though a
+    frame of the tiny wall steps in ~25 ms), send SIGINT once its first run has started:
+    (exit code, stderr)."""
+    path = write_batch(folder, HEAD.replace(f"frames = {FRAMES}", "frames = 400") + SWEEP)
+    proc = subprocess.Popen([sys.executable, "-m", "app", "batch", str(path), "--out", str(out), "--quiet",
+                             *map(str, flags)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            **popen)
+    first_log = out / f"{NAMES[0]}.log"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and "Starting on arch" not in (first_log.read_text() if first_log.exists() else ""):
+        time.sleep(0.2)
+    time.sleep(2.0)  # into the compile or the recording: either way the run ends interrupted
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=180)
+    return proc.returncode, stderr
+
+
 def read_table(out):
     with open(out / "summary.csv", newline="") as f:
         rows = list(csv.DictReader(f))
@@ -103,22 +121,10 @@ def test_failing_run_is_reported_and_the_others_finish(offscreen, folder):
 
 def test_ctrl_c_stops_and_still_writes_the_table(offscreen, folder):
     out = folder / "out"
-    # 400 frames: long enough that the Ctrl-C lands mid-run even though a frame of the tiny wall
-    # now steps in ~25 ms
-    path = write_batch(folder, HEAD.replace(f"frames = {FRAMES}", "frames = 400") + SWEEP)
     # started with SIGINT ignored, as a non-interactive shell starts `shatterbox batch ... &`: the
     # batch and its runs must take the interrupt anyway
-    proc = subprocess.Popen([sys.executable, "-m", "app", "batch", str(path), "--out", str(out), "--quiet"],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
-    first_log = out / f"{NAMES[0]}.log"
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and "Starting on arch" not in (first_log.read_text() if first_log.exists() else ""):
-        time.sleep(0.2)
-    time.sleep(2.0)  # into the compile or the recording: either way the run ends interrupted
-    proc.send_signal(signal.SIGINT)
-    _, stderr = proc.communicate(timeout=180)
-    assert proc.returncode == 130, stderr
+    code, stderr = interrupted_batch(folder, out, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    assert code == 130, stderr
     rows, _ = read_table(out)
     assert [(r["run"], r["status"]) for r in rows] == [(NAMES[0], "interrupted")]
     assert "not started: " + NAMES[1] in stderr

@@ -9,7 +9,6 @@ as tests/test_batch.py does (3 frames at 160x120, a few seconds each).
 """
 import logging
 import os
-import signal
 import socket
 import subprocess
 import sys
@@ -17,7 +16,7 @@ import time
 
 import pytest
 from conftest import ROOT, require_offscreen
-from test_batch import FRAMES, HEAD, NAMES, SWEEP, folder, read_table, shatterbox_batch, write_batch  # noqa: F401
+from test_batch import FRAMES, HEAD, NAMES, SWEEP, folder, interrupted_batch, read_table, shatterbox_batch, write_batch  # noqa: F401
 from test_record import read_video
 
 from app.commands.batch import load_batch, report, run_batch
@@ -75,22 +74,12 @@ def test_failing_run_on_ray_is_reported_and_the_other_finishes(address, folder):
 
 def test_ctrl_c_stops_ray_runs_and_still_writes_the_table(address, folder):
     out = folder / "out"
-    path = write_batch(folder, HEAD.replace(f"frames = {FRAMES}", "frames = 400") + SWEEP)
-    proc = subprocess.Popen([sys.executable, "-m", "app", "batch", str(path), "--out", str(out), "--quiet",
-                             "--executor", "ray", "--address", address],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    first_log = out / f"{NAMES[0]}.log"
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and "Starting on arch" not in (first_log.read_text() if first_log.exists() else ""):
-        time.sleep(0.2)
-    time.sleep(2.0)  # into the compile or the recording: either way the run ends interrupted
-    proc.send_signal(signal.SIGINT)
-    _, stderr = proc.communicate(timeout=180)
-    assert proc.returncode == 130, stderr
+    code, stderr = interrupted_batch(folder, out, "--executor", "ray", "--address", address)
+    assert code == 130, stderr
     rows, _ = read_table(out)
     assert [(r["run"], r["status"], r["exit_code"]) for r in rows] == [(NAMES[0], "interrupted", "130")]
     assert "not started: " + NAMES[1] in stderr
-    assert "interrupted after" in first_log.read_text()  # the task passed the stop on to its run
+    assert "interrupted after" in (out / f"{NAMES[0]}.log").read_text()  # the task passed the stop on to its run
     assert (out / "contact_sheet.png").is_file()
 
 

@@ -239,3 +239,21 @@ def test_default_scene_exports_pass_both_validators_and_read_back_frame_exact(tm
     require_gltf_validator()
     errors, warnings, messages = check_gltf(tmp_path / "default.glb")
     assert (errors, warnings) == (0, 0), messages[:5]
+
+
+def test_explicit_elements_export_as_spheres(tmp_path):
+    """A scene without a wall has no cells: each element is a sphere of its radius in both files."""
+    scene = tmp_path / "two.toml"
+    scene.write_text('name = "two"\n[elements]\npositions_m = [[0.0, 0.5, 0.0], [0.034, 0.5, 0.0]]\n'
+                     '[bonds]\npairs = [[0, 1]]\n[sim]\nframes = 2\n')
+    res = shatterbox("export", scene, "--out", tmp_path / "two.glb", "--out", tmp_path / "two.usda", "--quiet",
+                     "--summary", tmp_path / "s.json")
+    assert res.returncode == 0, res.stderr[-2000:]
+    g = GltfFile(tmp_path / "two.glb")
+    tris, _ = g.world_triangles(0, include=("element",))
+    centre = tris.reshape(-1, 3).mean(axis=0)
+    assert np.allclose(centre, [0.017, 0.5, 0.0], atol=1e-3)  # two spheres of r = 0.017 m about their centres
+    assert np.linalg.norm(tris.reshape(-1, 3) - [0.0, 0.5, 0.0], axis=1).min() < 0.0171
+    assert check_usd(tmp_path / "two.usda")[:2] == (0, 0)
+    if gltf_validator_available():
+        assert check_gltf(tmp_path / "two.glb")[:2] == (0, 0)
