@@ -2,9 +2,10 @@
 
 - glTF: the Khronos glTF-Validator (npm package `gltf-validator`, run by node through
   tests/tools/gltf_validator/validate.mjs; `.ci/run` installs it with npm);
-- USD: `usdchecker` when it is on PATH, else the validators it runs, from usd-core's own
-  UsdValidation registry (every registered validator, as `usdchecker` does; the usd-core wheel
-  ships the framework but not the command).
+- USD: `usdchecker` when it is on PATH, else every validator of usd-core's own UsdValidation
+  registry (the framework OpenUSD's newer `usdchecker` is built on; the usd-core wheel ships it but
+  not the command), or, in a usd-core older than that framework, `UsdUtils.ComplianceChecker`
+  (the engine of the older `usdchecker`).
 
 Each check returns (errors, warnings, messages); the command prints them and exits 1 on errors.
 """
@@ -45,7 +46,15 @@ def check_usd(path) -> tuple[int, int, list]:
         lines = [line for line in (res.stdout + res.stderr).splitlines() if line.strip()]
         errors = sum("error" in line.lower() for line in lines)
         return (max(errors, 1) if res.returncode else 0), 0, lines
-    from pxr import Tf, Usd, UsdValidation
+    from pxr import Tf, Usd
+    try:
+        from pxr import UsdValidation
+    except ImportError:  # usd-core before the validation framework: the old usdchecker's engine
+        from pxr import UsdUtils
+        checker = UsdUtils.ComplianceChecker()
+        checker.CheckCompliance(str(path))
+        errors, warnings = checker.GetErrors() + checker.GetFailedChecks(), checker.GetWarnings()
+        return len(errors), len(warnings), [*errors, *warnings]
     try:
         stage = Usd.Stage.Open(str(path))
     except Tf.ErrorException as exc:
