@@ -226,9 +226,14 @@ def test_quaternions_are_made_sign_continuous_and_the_sphere_faces_out():
 
 @pytest.mark.slow
 def test_default_scene_exports_pass_both_validators_and_read_back_frame_exact(tmp_path):
+    """The default scene, 8 frames; its trajectory from the same process (`export --trajectory`:
+    that a separate `run` gives the same frames is the small wall's test above)."""
     frames = 8
-    traj, state, summary = export_and_trajectory(tmp_path, ROOT / "scenes" / "default.toml", frames,
-                                                 ["default.glb", "default.usd"])
+    res = shatterbox("export", ROOT / "scenes" / "default.toml", "--frames", frames, "--out", tmp_path / "default.glb",
+                     "--out", tmp_path / "default.usd", "--trajectory", tmp_path / "traj.npz", "--quiet",
+                     "--summary", tmp_path / "export.json")
+    assert res.returncode == 0, res.stderr[-2000:]
+    traj = np.load(tmp_path / "traj.npz")
     _, pos, quat = GltfFile(tmp_path / "default.glb").element_poses()
     usd = usd_element_positions(tmp_path / "default.usd", [0, frames // 2, frames])
     for j, k in enumerate((0, frames // 2, frames)):
