@@ -35,20 +35,13 @@ def main(argv=None) -> int:
     from sim import Scene, WallSpec
     from sim.build.blas import one_blas_thread
     from sim.build.model import build_model
-    from sim.build.stiffness import bonded_stiffness
-    from sim.step.equilibrium import AMG_OPTIONS, COARSE_FRACTION, COARSE_MAX, COARSE_MIN, _scale_blocks, rigid_modes
+    from sim.step.equilibrium import AMG_OPTIONS, coarse_options, scaled_system
 
     side = math.sqrt(args.elements / 2048.0)
     model = build_model(Scene(wall=WallSpec(size_m=(side, side, 0.08), elements=args.elements)), with_cells=False)
     n = model.n_elements
-    K = bonded_stiffness(model)
-    diag = K.diagonal()
-    scale = 1.0 / np.sqrt(np.where(diag > 0, diag, 1.0))
-    _scale_blocks(K, scale.reshape(n, 6))
-    load = np.zeros((n, 6))
-    load[:, :3] = model.elem_mass[:, None] * np.asarray(model.scene.sim.gravity_m_s2)
-    b, B = load.ravel() * scale, rigid_modes(model) / scale[:, None]
-    coarse = dict(max_coarse=int(np.clip(COARSE_FRACTION * n, COARSE_MIN, COARSE_MAX)), coarse_solver="splu")
+    K, scale, b, B = scaled_system(model, model.scene.sim.gravity_m_s2)
+    coarse = coarse_options(n)
     variants = {
         "chosen (AMG_OPTIONS)": dict(coarse, **AMG_OPTIONS),
         "pyamg defaults (smoothed, improved candidates, symmetric GS)": dict(coarse),

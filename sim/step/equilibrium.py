@@ -25,7 +25,7 @@ COARSE_FRACTION, COARSE_MIN, COARSE_MAX = 1.0 / 16.0, 600, 6000
 # 10^5 wall, against pyamg's defaults (smoothed prolongation, candidates improved by relaxation,
 # symmetric sweeps): setup 10.4 -> 0.9 s, 23 -> 39 iterations at 0.46 s instead of 1.0 s, 33.8 ->
 # 18.8 s in all, the same solution to 1e-10 (python bench/equilibrium_solver.py, 2026-12-16)
-AMG_OPTIONS = dict(smooth=None, improve_candidates=None, coarse_solver="splu",
+AMG_OPTIONS = dict(smooth=None, improve_candidates=None,
                    presmoother=("block_gauss_seidel", {"sweep": "forward"}),
                    postsmoother=("block_gauss_seidel", {"sweep": "backward"}))
 
@@ -54,13 +54,9 @@ def _scale_blocks(matrix, scale, chunk: int = 1 << 20):
         matrix.data[start:start + chunk] *= scale[rows][:, :, None] * scale[cols][:, None, :]
 
 
-def static_equilibrium(model, gravity, rtol: float = 1e-10):
-    """Displacements u (N, 3) and small rotation vectors theta (N, 3) of the loaded wall.
-
-    K q = f by conjugate gradients preconditioned with smoothed-aggregation algebraic multigrid
-    (pyamg) on the symmetrically scaled system (rotations and translations differ by r^2 in
-    stiffness): 10^5 elements in ~20 s where Jacobi-preconditioned CG took ~7 min."""
-    import pyamg
+def scaled_system(model, gravity):
+    """The system the multigrid solves: (D K D, D, D f, D^-1 B) with D = diag(K)^-1/2 as a (6N,)
+    vector, f the elements' weights and B the rigid modes (q = D x solves K q = f)."""
     n = model.n_elements
     scaled = bonded_stiffness(model)
     diag = scaled.diagonal()
@@ -68,15 +64,29 @@ def static_equilibrium(model, gravity, rtol: float = 1e-10):
     _scale_blocks(scaled, scale.reshape(n, 6))
     load = np.zeros((n, 6))
     load[:, :3] = model.elem_mass[:, None] * np.asarray(gravity, dtype=np.float64)
+    return scaled, scale, load.ravel() * scale, rigid_modes(model) / scale[:, None]
+
+
+def coarse_options(n_elements: int) -> dict:
+    """The coarse level: at most COARSE_FRACTION of the elements as aggregates, solved directly."""
+    return dict(max_coarse=int(np.clip(COARSE_FRACTION * n_elements, COARSE_MIN, COARSE_MAX)), coarse_solver="splu")
+
+
+def static_equilibrium(model, gravity, rtol: float = 1e-10):
+    """Displacements u (N, 3) and small rotation vectors theta (N, 3) of the loaded wall.
+
+    K q = f by conjugate gradients preconditioned with aggregation multigrid (pyamg) on the
+    symmetrically scaled system (rotations and translations differ by r^2 in stiffness): 10^5
+    elements in ~20 s where Jacobi-preconditioned CG took ~7 min."""
+    import pyamg
+    scaled, scale, rhs, modes = scaled_system(model, gravity)
     with one_blas_thread():
-        solver = pyamg.smoothed_aggregation_solver(scaled, B=rigid_modes(model) / scale[:, None],
-                                                   max_coarse=int(np.clip(COARSE_FRACTION * n, COARSE_MIN, COARSE_MAX)),
-                                                   **AMG_OPTIONS)
+        solver = pyamg.smoothed_aggregation_solver(scaled, B=modes, **coarse_options(model.n_elements), **AMG_OPTIONS)
         residuals = []
-        q = solver.solve(load.ravel() * scale, tol=rtol, accel="cg", maxiter=2000, residuals=residuals)
+        q = solver.solve(rhs, tol=rtol, accel="cg", maxiter=2000, residuals=residuals)
     if residuals[-1] > rtol * residuals[0] * 10.0:
         raise RuntimeError(f"static equilibrium: multigrid CG did not converge (residual {residuals[-1] / residuals[0]:.2g})")
-    q = (q * scale).reshape(n, 6)
+    q = (q * scale).reshape(model.n_elements, 6)
     return q[:, :3], q[:, 3:]
 
 
