@@ -21,7 +21,7 @@ from sim.scene.file import load_scene
 
 from app.commands.outputs import check_file, claim
 from app.commands.record import view_overrides
-from app.commands.run import apply_cli_overrides, build_simulation, simulate_frames
+from app.commands.run import apply_cli_overrides, build_simulation, claim_outputs, simulate_frames
 from app.export import companions, export_kind, write_exports
 
 
@@ -52,13 +52,8 @@ def export_scene(args) -> int:
     note = stdout if args.summary else sys.stderr
     overwrite = getattr(args, "overwrite", False)
     paths = claim_exports(args.out or [Path("recordings") / f"{scene.name}.glb"], overwrite, note)
-    summary_path = trajectory_path = None
-    if args.summary:
-        summary_path = claim(args.summary, overwrite, note)
-        check_file(summary_path, "--summary")
-    if args.trajectory:
-        trajectory_path = claim(args.trajectory, overwrite, note)
-        check_file(trajectory_path, "--trajectory")
+    outputs = claim_outputs(args, ("summary", "trajectory"))
+    summary_path, trajectory_path = outputs.get("summary"), outputs.get("trajectory")
 
     model, sim, build_s = build_simulation(scene, with_cells=True)  # the cells are the exported meshes
     log = FrameLog(sim, color_mode=args.color_mode)
@@ -73,10 +68,10 @@ def export_scene(args) -> int:
                desc=f"{scene.name} ({model.n_elements} elements, {sim.arch})")
     with bar:  # interrupted or failed, the files below are still written with the frames done
         completed, code = simulate_frames(sim, frames, bar, add_frame, then="; exporting what was done")
-    seconds = write_exports(log, sim, paths)
+    snap = sim.snapshot()
+    seconds = write_exports(log, sim, paths, snap)
     for path, s in seconds.items():
         print(f"shatterbox: wrote {path} ({len(log)} frames, {s:.2f} s)", file=sys.stderr)
-    snap = sim.snapshot()
     summary = sim.summary(snap)
     summary.update(completed=completed, build_time_s=build_s, scene_file=str(args.scene), export_paths=list(seconds),
                    export_frames=len(log), export_time_s=seconds, export_color_mode=args.color_mode,

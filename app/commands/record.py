@@ -222,11 +222,11 @@ def record_scene(args, on_frame=None, viewer=None) -> int:
             print(f"shatterbox: closed {out} with the {written} frames done (playable)", file=sys.stderr)
         else:
             print(f"shatterbox: no frames were written to {out}", file=sys.stderr)
+    snap = sim.snapshot()
     export_s = {}
     if log is not None:
         from app.export import write_exports
-        export_s = write_exports(log, sim, exports)
-    snap = sim.snapshot()
+        export_s = write_exports(log, sim, exports, snap)
     summary = sim.summary(snap)
     if exports:
         summary.update(export_paths=list(export_s), export_frames=len(log), export_time_s=export_s)

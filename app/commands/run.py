@@ -111,13 +111,13 @@ def run_scene(args) -> int:
     return code
 
 
-def claim_outputs(args) -> dict:
-    """{'summary' | 'state' | 'trajectory': the path to write} for the files asked for: each its own
+def claim_outputs(args, names=("summary", "state", "trajectory")) -> dict:
+    """{name: the path to write} for the files of those flags asked for: each its own
     path, or (an earlier file there, no --overwrite) the next free numbered name, said on stdout
     (on stderr when stdout carries the summary JSON)."""
     note = getattr(args, "stdout", sys.stdout) if args.summary else sys.stderr
     outputs = {name: claim(getattr(args, name), getattr(args, "overwrite", False), note)
-               for name in ("summary", "state", "trajectory") if getattr(args, name)}
+               for name in names if getattr(args, name)}
     for name, path in outputs.items():  # now, not after a long run: a bad path is bad input (exit 2)
         check_file(path, f"--{name}")
     return outputs

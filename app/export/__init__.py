@@ -36,9 +36,10 @@ def write_export(data, path) -> float:
     return time.perf_counter() - t0
 
 
-def write_exports(log, sim, paths) -> dict:
-    """Finish a FrameLog and write it to every path: {path: seconds}; the data is gathered once."""
+def write_exports(log, sim, paths, snap=None) -> dict:
+    """Finish a FrameLog and write it to every path: {path: seconds}; the data is gathered once
+    (snap: the caller's `sim.snapshot()` of now, if it has one)."""
     if not paths:
         return {}
-    data = log.finish(sim)
+    data = log.finish(sim, snap)
     return {str(p): write_export(data, p) for p in paths}

@@ -106,14 +106,15 @@ class FrameLog:
                                "alive": d.alive.to_numpy().astype(bool), "count": int(d.count[None])}
         self._frames.append(frame)
 
-    def finish(self, sim) -> ExportData:
+    def finish(self, sim, snap=None) -> ExportData:
+        """The ExportData of the frames added; snap: `sim.snapshot()` of now, if the caller has it."""
         if not self._frames:
             self.add(sim)  # nothing simulated: the wall as it stands
         md, frames = sim.model, self._frames
         fps = float(sim.scene.sim.frame_rate_hz)
         stack = {key: np.stack([f[key] for f in frames]) for key in ("elem_pos", "elem_quat", "ball_pos", "ball_quat",
                                                                      "ball_active")}
-        snap = sim.snapshot()
+        snap = sim.snapshot() if snap is None else snap
         level_mean, _ = per_element_mean(md.n_elements, md.bond_pairs, np.asarray(sim.grouping.levels)[:md.n_bonds])
         colours = {mode: _rounded(element_colours(sim, mode)) for mode in COLOR_MODES}
         return ExportData(
