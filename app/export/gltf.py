@@ -26,12 +26,11 @@ import numpy as np
 import pygltflib as gl
 
 from app.export.frames import ExportData
+from app.render.colours import BALL_COLOUR, DEBRIS_SHADE
 from app.render.shapes import icosphere
 from sim.measure.io import write_atomically
 
 VARIANTS = "KHR_materials_variants"
-BALL_COLOUR = (0.55, 0.58, 0.66)   # the viewers' ball colour
-DEBRIS_SHADE = 0.8                 # debris: their element's colour, darker (as the renderer draws them)
 ROUGHNESS = 0.9
 
 

@@ -28,9 +28,8 @@ from pathlib import Path
 import numpy as np
 
 from app.export.frames import ExportData
+from app.render.colours import BALL_COLOUR, DEBRIS_SHADE
 from sim.measure.io import write_path_atomically
-
-DEBRIS_SHADE = 0.8
 
 
 def _usd():
@@ -98,7 +97,7 @@ def build_stage(data: ExportData):
         ball = UsdGeom.Sphere.Define(stage, f"/World/Balls/ball_{j:02d}")
         ball.CreateRadiusAttr(float(radius))
         ball.CreateExtentAttr([(-radius,) * 3, (radius,) * 3])
-        ball.CreateDisplayColorAttr([(0.55, 0.58, 0.66)])
+        ball.CreateDisplayColorAttr([BALL_COLOUR])
         samples.append((ball.AddTranslateOp(UsdGeom.XformOp.PrecisionFloat), data.ball_pos[:, j], Gf.Vec3f))
         samples.append((ball.AddOrientOp(UsdGeom.XformOp.PrecisionFloat), _unit(data.ball_quat[:, j]), Gf.Quatf))
         visibility = ball.CreateVisibilityAttr()

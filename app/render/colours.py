@@ -17,6 +17,8 @@ FRAGMENT_MAIN = np.array([170, 165, 155], dtype=np.float32) / 255  # fragment 0 
 MAP_HARD = np.array([0.47, 0.17, 0.12], dtype=np.float32)       # map mode: hard (black in the map) brick red
 MAP_BRITTLE = np.array([0.86, 0.83, 0.74], dtype=np.float32)    # ... brittle (white) pale sand
 NO_BONDS = np.array([0.45, 0.45, 0.45], dtype=np.float32)        # level/strength mode: an element without bonds
+BALL_COLOUR = (0.55, 0.58, 0.66)   # every mode: the balls, steel
+DEBRIS_SHADE = 0.8                 # debris: their element's colour, darker (fresh fracture surfaces)
 # level/strength ramp from hard (strong, level 0) to brittle (weak, top level): dark blue -> teal -> yellow
 _RAMP = np.array([[0.16, 0.11, 0.42], [0.17, 0.40, 0.56], [0.13, 0.62, 0.53], [0.45, 0.80, 0.33], [0.99, 0.91, 0.14]],
                  dtype=np.float32)

@@ -26,10 +26,9 @@ from sim.step.quat import quat_rotate
 from sim.step.state import np_float
 
 # COLOR_MODES and element_colours are re-exported: scene_draw was where callers found them
-from app.render.colours import COLOR_MODES, element_colours, material_colours  # noqa: F401
+from app.render.colours import COLOR_MODES, DEBRIS_SHADE, element_colours, material_colours  # noqa: F401
 from app.render.shapes import CHIP_TRIANGLES, CHIP_VERTICES, chip_size
 
-DEBRIS_SHADE = 0.8   # debris: their element's colour, darker (fresh fracture surfaces)
 
 
 # --- camera -----------------------------------------------------------------------------------

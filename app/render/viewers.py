@@ -25,12 +25,11 @@ from typing import Optional, Protocol
 
 import numpy as np
 
-from app.render.colours import COLOR_MODES, cell_shade, element_colours
+from app.render.colours import BALL_COLOUR, COLOR_MODES, cell_shade, element_colours
 from app.render.scene_draw import Camera, CellMesh, DebrisMesh, cell_face_bonds
 
 BACKGROUND = (0.11, 0.12, 0.14)
 FLOOR_COLOUR = (0.32, 0.31, 0.29)
-BALL_COLOUR = (0.55, 0.58, 0.66)
 AMBIENT = (0.35, 0.35, 0.35)
 LIGHT_POS = (-1.5, 1.8, 2.6)    # upper left, in front of the wall: front, top and side faces differ
 LIGHT_COLOUR = (0.75, 0.75, 0.75)
