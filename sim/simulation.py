@@ -410,6 +410,7 @@ class Simulation:
             "precision": self.precision,
             "integrator": self.scene.sim.integrator,
             "step_loop": "serial" if self.solver.serial else "parallel",
+            "frame_loop_threads": self.solver.threads,
             "neighbour_list_builds": int(self.solver.grid.builds[None]),
             "elements_asleep": int(md.n_elements - self.state.elem_awake.to_numpy().sum()),
             "bond_compactions": int(self.solver.scratch.bond_compactions[None]),

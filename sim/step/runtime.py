@@ -33,10 +33,10 @@ def init_taichi(arch: str = "cpu", precision: str = "f32", *, force: bool = Fals
     same_fp = running is not None and ti.lang.impl.get_runtime().default_fp == fp
     if not force and same_fp and (arch == "gpu" and running != "x64" or running == _taichi_name(arch)):
         return running
-    options = {}
-    threads = os.environ.get("SHATTERBOX_CPU_THREADS")  # for running several simulations side by side
-    if threads:
-        options["cpu_max_num_threads"] = int(threads)
+    # SHATTERBOX_CPU_THREADS: for running several simulations side by side; otherwise the cores
+    # this process may use (Taichi counts the machine's, which a container's quota may not give)
+    threads = os.environ.get("SHATTERBOX_CPU_THREADS")
+    options = {"cpu_max_num_threads": int(threads) if threads else usable_cpu_count()}
     ti.init(arch=getattr(ti, ARCHES[arch]), default_fp=fp, default_ip=ti.i32, random_seed=0,
             offline_cache=True, log_level=ti.WARN, **options)
     return current_arch()
@@ -44,3 +44,18 @@ def init_taichi(arch: str = "cpu", precision: str = "f32", *, force: bool = Fals
 
 def _taichi_name(arch: str) -> str:
     return {"cpu": "x64", "cuda": "cuda", "vulkan": "vulkan", "metal": "metal"}.get(arch, arch)
+
+
+def usable_cpu_count() -> int:
+    """Cores this process may run on: its CPU affinity, capped by a cgroup v2 CPU quota."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        cores = os.cpu_count() or 1
+    try:
+        quota, period = open("/sys/fs/cgroup/cpu.max").read().split()[:2]
+        if quota != "max":
+            cores = min(cores, max(1, -(-int(quota) // int(period))))
+    except (OSError, ValueError):
+        pass
+    return max(1, cores)

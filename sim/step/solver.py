@@ -1,4 +1,5 @@
-"""The EDEM stepping kernels: three parallel loops per time step, or a whole frame in one serial launch.
+"""The EDEM stepping kernels: three parallel loops per time step, or a whole frame in one launch
+(the serial loop, on one CPU thread or shared by several that meet at spin barriers).
 
 A step (velocity Verlet, kick-drift-kick; or symplectic Euler) is three loops, each over every
 body at once, so a GPU runs it as three offloaded tasks and a CPU pays three thread-pool round
@@ -47,9 +48,27 @@ def uses_serial_loop(scene, n_elements: int) -> bool:
         from sim.scene.spec import SceneError
         raise SceneError(f"sim.step_loop = \"serial\" runs on CPU backends only, not on {current_arch()}; "
                          f"use \"auto\" or \"parallel\"", scene.source, "sim.step_loop")
-    if loop == "auto":
-        return cpu and n_elements <= scene.sim.serial_max_elements
+    if loop == "auto":  # shared between threads, the frame loop beats a launch per step at every size measured
+        return cpu and (n_elements <= scene.sim.serial_max_elements or frame_loop_threads(scene, n_elements) > 1)
     return loop == "serial"
+
+
+def frame_loop_threads(scene, n_elements: int) -> int:
+    """Threads that share the serial loop's frame: Taichi's CPU threads (at most
+    sim.frame_loop_threads; 0 = all of them), one where the wall is too small to split. Spinning
+    threads need a core each: runs side by side set SHATTERBOX_CPU_THREADS (sim.step.runtime)."""
+    cap = scene.sim.frame_loop_threads or MAX_FRAME_LOOP_THREADS
+    threads = min(cap, MAX_FRAME_LOOP_THREADS, ti.lang.impl.current_cfg().cpu_max_num_threads)
+    return threads if threads > 1 and n_elements >= scene.sim.frame_loop_min_elements else 1
+
+
+# Taichi splits a CPU range loop into blocks of at least 512 iterations, one block per thread: the
+# frame loop's iteration t * 512 is thread t's body (the other 511 of its block return at once)
+THREAD_STRIDE = 512
+CHUNK = 128  # loop indices a thread takes at a time (32: more contention; 512+: idle threads)
+# frame_sync slots 64 bytes apart: the barrier's arrivals, then each loop's next free index
+SYNC_ARRIVALS, SYNC_NEXT, SYNC_SLOTS = 16, (32, 48, 64), 80
+MAX_FRAME_LOOP_THREADS = 16
 
 
 @dataclass(frozen=True)
@@ -64,12 +83,15 @@ class Structure:
     floor: bool
     local_damping: bool
     compaction: bool
+    threads: int = 1  # the frame loop's threads (serial loop only; see frame_loop_threads)
 
     @classmethod
     def of(cls, scene, n_elements: int, bond_capacity: int) -> "Structure":
+        serial = uses_serial_loop(scene, n_elements)
         return cls(n_elements, bond_capacity, scene.sim.max_balls, scene.sim.integrator == "verlet",
-                   uses_serial_loop(scene, n_elements), bool(scene.sim.sleep), bool(scene.floor.enabled),
-                   scene.material.local_damping > 0.0, scene.sim.bond_compaction > 0.0)
+                   serial, bool(scene.sim.sleep), bool(scene.floor.enabled),
+                   scene.material.local_damping > 0.0, scene.sim.bond_compaction > 0.0,
+                   frame_loop_threads(scene, n_elements) if serial else 1)
 
 
 @ti.data_oriented
@@ -88,6 +110,9 @@ class Scratch:
         self.end_force = ti.Vector.field(3, float, 2 * mb)
         self.end_torque = ti.Vector.field(3, float, 2 * mb)
         self.grid = NeighbourGrid(n, n_balls)
+        # the threaded frame loop's barrier and chunk counters, each on a cache line of its own
+        # (a thread spinning on a line shared with the step's constants would slow the others)
+        self.frame_sync = ti.field(ti.i32, SYNC_SLOTS)
 
 
 @ti.data_oriented
@@ -99,6 +124,7 @@ class Solver:
         self.grid = self.scratch.grid
         self.n, self.m, self.b = structure.n_elements, structure.bond_capacity, structure.n_balls
         self.verlet, self.serial = structure.verlet, structure.serial
+        self.threads = structure.threads
         # compile-time switches that remove code (see the module docstring)
         self.sleep_on, self.floor_on = structure.sleep, structure.floor
         self.damping_on, self.compaction_on = structure.local_damping, structure.compaction
@@ -217,20 +243,78 @@ class Solver:
 
     @ti.kernel
     def _steps_serial(self, count: ti.i32, advance: ti.i32):
-        # the same steps, their loops nested in a serial loop: one launch, one core, no thread-pool
-        # round trip per loop (which at a few thousand elements costs more than the loop's work).
+        # the same steps, their loops nested in a serial loop: one launch, no thread-pool round
+        # trip per loop (which at a few thousand elements costs more than the loop's work).
         # The three loops are written out in both kernels: a function holding them, called with
         # the arguments, would add a serial task to every parallel step
-        ti.loop_config(serialize=True)
-        for k in range(count):
-            close = ti.select(k > 0, 1, 0)
-            for i in range(self.n_bodies_loop):
-                self._open(i, k, advance, close)
-            for i in range(self.n_bonds_loop):
-                self._bonds(i, k, advance)
-            for i in range(self.n + self.b):
-                self._gather(i, k, advance)
+        if ti.static(self.threads == 1):  # on one core
+            ti.loop_config(serialize=True)
+            for k in range(count):
+                close = ti.select(k > 0, 1, 0)
+                for i in range(self.n_bodies_loop):
+                    self._open(i, k, advance, close)
+                for i in range(self.n_bonds_loop):
+                    self._bonds(i, k, advance)
+                for i in range(self.n + self.b):
+                    self._gather(i, k, advance)
+        else:
+            # shared by `threads` threads, an OpenMP-style parallel region: every thread runs the
+            # whole frame, takes chunks of each loop from a shared counter (the busy part of a
+            # wall moves, so fixed shares would leave one thread waiting) and waits at a spin
+            # barrier where the parallel kernel's loops end (~0.2 us against a ~75 us round trip).
+            # Every loop index writes only its own outputs, as in the parallel kernel, so which
+            # thread takes it changes nothing: the results are bit-for-bit the serial loop's
+            sync = ti.static(self.scratch.frame_sync)
+            sync[SYNC_ARRIVALS] = 0
+            for c in ti.static(range(3)):
+                sync[SYNC_NEXT[c]] = 0
+            for slot in range(self.threads * THREAD_STRIDE):
+                if slot % THREAD_STRIDE == 0:
+                    first = slot == 0
+                    for k in range(count):
+                        close = ti.select(k > 0, 1, 0)
+                        if first:  # loop 1's counter is idle until the next barrier: reset loop 2's
+                            sync[SYNC_NEXT[1]] = 0
+                        while True:
+                            lo = ti.atomic_add(sync[SYNC_NEXT[0]], CHUNK)
+                            if lo >= self.n_bodies_loop:
+                                break
+                            for i in range(lo, ti.min(lo + CHUNK, self.n_bodies_loop)):
+                                self._open(i, k, advance, close)
+                        self._barrier()
+                        if first:
+                            sync[SYNC_NEXT[2]] = 0
+                        # the bond loop's live length: the bonds broken before the last compaction
+                        # are past its end
+                        n_bonds = ti.max(self.n, self.scratch.n_active_bonds[None])
+                        while True:
+                            lo = ti.atomic_add(sync[SYNC_NEXT[1]], CHUNK)
+                            if lo >= n_bonds:
+                                break
+                            for i in range(lo, ti.min(lo + CHUNK, n_bonds)):
+                                self._bonds(i, k, advance)
+                        self._barrier()
+                        if first:
+                            sync[SYNC_NEXT[0]] = 0
+                        while True:
+                            lo = ti.atomic_add(sync[SYNC_NEXT[2]], CHUNK)
+                            if lo >= self.n + self.b:
+                                break
+                            for i in range(lo, ti.min(lo + CHUNK, self.n + self.b)):
+                                self._gather(i, k, advance)
+                        self._barrier()
         self._close(count, advance)
+
+    @ti.func
+    def _barrier(self):
+        """Wait until every thread of the frame loop has arrived: the arrivals grow by `threads`
+        per barrier, and each thread waits for the next multiple. Taichi's atomics are
+        sequentially consistent: what a thread wrote before the barrier, the others see after it."""
+        sync = ti.static(self.scratch.frame_sync)
+        arrived = ti.atomic_add(sync[SYNC_ARRIVALS], 1) + 1
+        target = (arrived + self.threads - 1) // self.threads * self.threads
+        while ti.atomic_add(sync[SYNC_ARRIVALS], 0) < target:  # an atomic read: never hoisted
+            pass
 
     @ti.kernel
     def _finish(self, count: ti.i32, advance: ti.i32):
@@ -377,12 +461,16 @@ class Solver:
         elif s.elem_wake[i] or c.sleep_enabled[None] == 0:
             s.elem_awake[i] = 1
             s.elem_still_steps[i] = 0
-        s.elem_wake[i] = 0
+        if s.elem_wake[i]:  # written only when set: the other threads' wake-ups keep their cache lines
+            s.elem_wake[i] = 0
 
     @ti.func
     def _wake(self, i):
         if ti.static(self.sleep_on):
-            self.state.elem_wake[i] = 1  # every writer writes 1: the race is harmless
+            # every writer writes 1: the race is harmless; read first, so a flag already set is
+            # not written again (a write takes the cache line from the core that holds it)
+            if self.state.elem_wake[i] == 0:
+                self.state.elem_wake[i] = 1
 
     # ------------------------------------------------------------------ loop 2: bonds
     @ti.func
