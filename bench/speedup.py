@@ -84,8 +84,9 @@ def main(argv=None):
         best: dict[tuple, dict] = {}
         for rep in range(args.repeats):
             for scene in args.scenes:
-                for name, folder in versions.items():
-                    r = run(folder, scene, Path(tmp) / "summary.json")
+                for v, (name, folder) in enumerate(versions.items()):
+                    # a fresh path per run: `run --summary` does not overwrite a file it did not write
+                    r = run(folder, scene, Path(tmp) / f"summary_{rep}_{scene}_{v}.json")
                     print(f"  [{rep + 1}/{args.repeats}] {scene:12s} {name:32s} {r['sim_s_per_wall_s']:.4f} simulated s / wall s "
                           f"(stepping {r['step_wall_s']:.1f} s)", flush=True)
                     key = (scene, name)
