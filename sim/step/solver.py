@@ -465,6 +465,16 @@ class Solver:
             s.elem_wake[i] = 0
 
     @ti.func
+    def _wake_or_kept_awake(self, j, moving, still2):
+        """Neighbour j of an element moving or not: wake j if it sleeps and the element moves;
+        whether j moves (and so keeps the element awake), as an i32."""
+        s = self.state
+        if moving and s.elem_awake[j] == 0:
+            self._wake(j)
+        vj = s.elem_vel[j]
+        return ti.cast(vj.dot(vj) >= still2, ti.i32)
+
+    @ti.func
     def _wake(self, i):
         if ti.static(self.sleep_on):
             # every writer writes 1: the race is harmless; read first, so a flag already set is
@@ -594,12 +604,19 @@ class Solver:
     @ti.func
     def _element_force(self, i):
         """Gather bond forces, anchor, contacts with elements, balls and the floor on element i; a
-        moving element wakes the sleeping elements it is bonded to or touches."""
+        moving element wakes the sleeping elements it is bonded to or touches, and a moving
+        neighbour keeps an awake element from sleeping.
+
+        The awake element reads its neighbours' speeds (pull) rather than have every moving
+        neighbour set its flag (push): the same flags, but while the wall moves no element writes
+        another's, which with several threads took cache lines back and forth every step."""
         md, P, s, c, sc = self.model, self.model.params, self.state, self.control, self.scratch
         r = P.elem_radius[None]
         k_c, eta_cn, eta_ct, mu = P.k_c[None], P.eta_cn[None], P.eta_ct[None], P.mu[None]
         xi, vi, wi = s.elem_pos[i], s.elem_vel[i], s.elem_omega[i]
-        moving = vi.dot(vi) >= P.sleep_speed[None] ** 2
+        still2 = P.sleep_speed[None] ** 2
+        moving = vi.dot(vi) >= still2
+        kept_awake = 0  # by a moving neighbour
         feed = c.debris_feed[None]  # record collision energies for fine debris
         force = c.gravity[None] / md.elem_inv_mass[i]
         torque = ti.Vector([0.0, 0.0, 0.0])
@@ -607,9 +624,10 @@ class Solver:
         for e in range(md.adj_offset[i], md.adj_offset[i + 1]):  # broken bonds' ends are zero
             force += sc.end_force[e]
             torque += sc.end_torque[e]
-            if ti.static(self.sleep_on):  # awake ones too: a moving neighbour keeps an element from sleeping
-                if moving and s.bond_intact[md.adj_bond[e]]:
-                    self._wake(md.adj_other[e])
+            if ti.static(self.sleep_on):
+                if s.bond_intact[md.adj_bond[e]]:
+                    j = md.adj_other[e]
+                    kept_awake |= self._wake_or_kept_awake(j, moving, still2)
         if s.elem_anchored[i]:  # a breakable zero-length gap spring to the element's initial point
             offset = xi - md.elem_anchor_point[i]
             limit = P.anchor_break[None] * c.elem_anchor_strength[i]
@@ -621,10 +639,9 @@ class Solver:
         for slot in range(g.nbr_count[i]):
             j = g.nbr_list[i, slot]
             if ti.static(self.sleep_on):
-                if moving:
-                    dj = s.elem_pos[j] - xi
-                    if dj.dot(dj) < 4.0 * r * r:  # touching (squared: no square root)
-                        self._wake(j)
+                dj = s.elem_pos[j] - xi
+                if dj.dot(dj) < 4.0 * r * r:  # touching (squared: no square root)
+                    kept_awake |= self._wake_or_kept_awake(j, moving, still2)
             fc, tc = sphere_contact(xi, vi, wi, r, s.elem_pos[j], s.elem_vel[j], s.elem_omega[j], r, k_c, eta_cn, eta_ct, mu)
             force += fc
             torque += tc
@@ -649,6 +666,9 @@ class Solver:
                 e_contact += 0.5 * P.k_f[None] * dip * dip
         if feed:
             s.elem_contact_peak[i] = ti.max(s.elem_contact_peak[i], e_contact)
+        if ti.static(self.sleep_on):
+            if kept_awake:
+                self._wake(i)
         s.elem_force[i] = force
         s.elem_torque[i] = torque
 
