@@ -270,40 +270,64 @@ class Solver:
                 sync[SYNC_NEXT[c]] = 0
             for slot in range(self.threads * THREAD_STRIDE):
                 if slot % THREAD_STRIDE == 0:
-                    first = slot == 0
+                    t = slot // THREAD_STRIDE
                     for k in range(count):
                         close = ti.select(k > 0, 1, 0)
-                        if first:  # loop 1's counter is idle until the next barrier: reset loop 2's
+                        if t == 0:  # loop 1's counter is idle until the next barrier: reset loop 2's
                             sync[SYNC_NEXT[1]] = 0
+                        taken = 0
                         while True:
-                            lo = ti.atomic_add(sync[SYNC_NEXT[0]], CHUNK)
-                            if lo >= self.n_bodies_loop:
+                            lo = self._claim(SYNC_NEXT[0], self.n_bodies_loop, t, taken)
+                            if lo < 0:
                                 break
+                            taken += 1
                             for i in range(lo, ti.min(lo + CHUNK, self.n_bodies_loop)):
                                 self._open(i, k, advance, close)
                         self._barrier()
-                        if first:
+                        if t == 0:
                             sync[SYNC_NEXT[2]] = 0
                         # the bond loop's live length: the bonds broken before the last compaction
                         # are past its end
                         n_bonds = ti.max(self.n, self.scratch.n_active_bonds[None])
+                        taken = 0
                         while True:
-                            lo = ti.atomic_add(sync[SYNC_NEXT[1]], CHUNK)
-                            if lo >= n_bonds:
+                            lo = self._claim(SYNC_NEXT[1], n_bonds, t, taken)
+                            if lo < 0:
                                 break
+                            taken += 1
                             for i in range(lo, ti.min(lo + CHUNK, n_bonds)):
                                 self._bonds(i, k, advance)
                         self._barrier()
-                        if first:
+                        if t == 0:
                             sync[SYNC_NEXT[0]] = 0
+                        taken = 0
                         while True:
-                            lo = ti.atomic_add(sync[SYNC_NEXT[2]], CHUNK)
-                            if lo >= self.n + self.b:
+                            lo = self._claim(SYNC_NEXT[2], self.n + self.b, t, taken)
+                            if lo < 0:
                                 break
+                            taken += 1
                             for i in range(lo, ti.min(lo + CHUNK, self.n + self.b)):
                                 self._gather(i, k, advance)
                         self._barrier()
         self._close(count, advance)
+
+    @ti.func
+    def _claim(self, counter, length, t, taken):
+        """The first index of the next chunk of a loop of `length` for thread t, which has taken
+        `taken` of them this loop; -1 when none is left. Chunks are claimed on a shared counter.
+        With two threads, thread 0 takes them from the front and thread 1 from the back, so each
+        keeps to its own end of the wall from step to step (its elements stay in its cache) and
+        they meet where the work balances."""
+        sync = ti.static(self.scratch.frame_sync)
+        chunks = (length + CHUNK - 1) // CHUNK
+        claim = ti.atomic_add(sync[counter], 1)
+        lo = -1
+        if claim < chunks:
+            chunk = claim
+            if ti.static(self.threads == 2):
+                chunk = ti.select(t == 0, taken, chunks - 1 - taken)
+            lo = chunk * CHUNK
+        return lo
 
     @ti.func
     def _barrier(self):
