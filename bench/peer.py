@@ -60,7 +60,9 @@ def run_engine(steps: int = STEPS, arch: str = "cpu", step_loop: str = "auto") -
     sim.step(steps)
     wall = time.perf_counter() - t0
     s = sim.summary()
-    return {"code": f"shatterbox ({s['step_loop']} loop, {sim.arch})", "steps": steps, "stepping_s": wall,
+    threads = s["frame_loop_threads"]
+    loop = f"{s['step_loop']} loop" + (f", {threads} threads" if s["step_loop"] == "serial" else "")
+    return {"code": f"shatterbox ({loop}, {sim.arch})", "steps": steps, "stepping_s": wall,
             "particle_steps_per_s": BODIES * steps / wall, "bonds": s["bonds"], "bonds_intact": s["bonds"] - s["bonds_broken"],
             "stable_dt_estimate_s": s["stable_dt_estimate_s"]}
 
