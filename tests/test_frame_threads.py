@@ -34,6 +34,9 @@ for threads in (1, 2):
     out[threads] = {"threads": s["frame_loop_threads"], "loop": s["step_loop"], "broken": s["bonds_broken"],
                     "asleep": s["elements_asleep"], "steps": sim.state.steps,
                     "state": {k: np.ascontiguousarray(v).tobytes().hex() for k, v in state.items()}}
+# the same 120-element wall under the default frame_loop_min_elements (256): one thread
+small = Simulation.from_scene(load_scene(sys.argv[1]), arch="cpu")
+out["small_wall_threads"] = small.summary()["frame_loop_threads"]
 print(json.dumps(out))
 """
 
@@ -51,3 +54,4 @@ def test_two_threads_give_the_one_thread_state_bit_for_bit():
     differing = [k for k in one["state"] if one["state"][k] != two["state"][k]]
     assert not differing, f"state arrays that differ between one and two threads: {differing}"
     assert (one["broken"], one["asleep"]) == (two["broken"], two["asleep"])
+    assert runs["small_wall_threads"] == 1  # below sim.frame_loop_min_elements a barrier costs more than it splits
