@@ -19,7 +19,7 @@ import pytest
 os.environ.setdefault("LP_NUM_THREADS", "1")
 # ... and Taichi on one thread per test process: the threaded frame loop spins at its barriers,
 # and two processes' spinning threads on two cores would wait a scheduler slice at each barrier
-# (tests/test_frame_threads.py runs the threaded loop on its own, in a subprocess)
+# (tests/test_skipping.py runs the threaded loop on its own, in a subprocess)
 if int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")) > 1:
     os.environ.setdefault("SHATTERBOX_CPU_THREADS", "1")
 
