@@ -17,11 +17,12 @@ import pytest
 # core, and the physics tests' small scenes step twice as fast without lavapipe's thread handoffs
 # (two elements: 3.0 against 6.0 ms per 10-step frame)
 os.environ.setdefault("LP_NUM_THREADS", "1")
-# ... and Taichi on one thread per test process: the threaded frame loop spins at its barriers,
-# and two processes' spinning threads on two cores would wait a scheduler slice at each barrier
-# (tests/test_skipping.py runs the threaded loop on its own, in a subprocess)
+# ... and the serial step loop on one thread per test process: the threaded frame loop spins at
+# its barriers, and two processes' spinning threads on two cores would wait a scheduler slice at
+# each barrier (tests/test_skipping.py runs the threaded loop on its own, in a subprocess).
+# Taichi's parallel loops keep their threads (their workers sleep, not spin, when they wait)
 if int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")) > 1:
-    os.environ.setdefault("SHATTERBOX_CPU_THREADS", "1")
+    os.environ.setdefault("SHATTERBOX_FRAME_LOOP_THREADS", "1")
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
