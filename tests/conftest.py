@@ -17,12 +17,13 @@ import pytest
 # core, and the physics tests' small scenes step twice as fast without lavapipe's thread handoffs
 # (two elements: 3.0 against 6.0 ms per 10-step frame)
 os.environ.setdefault("LP_NUM_THREADS", "1")
-# ... and the serial step loop on one thread per test process: the threaded frame loop spins at
-# its barriers, and two processes' spinning threads on two cores would wait a scheduler slice at
-# each barrier (tests/test_skipping.py runs the threaded loop on its own, in a subprocess).
-# Taichi's parallel loops keep their threads (their workers sleep, not spin, when they wait)
+# ... and Taichi on one thread per test process: the threaded frame loop spins at its barriers,
+# and two processes' spinning threads on two cores would wait a scheduler slice at each barrier
+# (tests/test_skipping.py runs the threaded loop on its own, in a subprocess); a suite run with
+# Taichi's parallel loops on two threads per process (and the frame loop on one) took 394 s
+# against 360 s
 if int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")) > 1:
-    os.environ.setdefault("SHATTERBOX_FRAME_LOOP_THREADS", "1")
+    os.environ.setdefault("SHATTERBOX_CPU_THREADS", "1")
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
