@@ -107,6 +107,15 @@ def test_bad_override_exits_2(tmp_path, override, fragments):
     assert_bad_input(proc, "shatterbox: error:", *[f.format(path=path) for f in fragments])
 
 
+@pytest.mark.parametrize("variable", ["SHATTERBOX_CPU_THREADS", "SHATTERBOX_FRAME_LOOP_THREADS"])
+def test_a_bad_thread_count_in_the_environment_exits_2(tmp_path, variable, monkeypatch):
+    path = tmp_path / "small.toml"
+    path.write_text(SMALL)
+    monkeypatch.setenv(variable, "two")
+    proc = shatterbox("run", path, "--quiet")
+    assert_bad_input(proc, f"environment: {variable}: 'two' is not a whole number of threads >= 1")
+
+
 def test_missing_file_exits_2(tmp_path):
     path = tmp_path / "missing.toml"
     proc = shatterbox("run", path, "--quiet")

@@ -35,8 +35,7 @@ def init_taichi(arch: str = "cpu", precision: str = "f32", *, force: bool = Fals
         return running
     # SHATTERBOX_CPU_THREADS: for running several simulations side by side; otherwise the cores
     # this process may use (Taichi counts the machine's, which a container's quota may not give)
-    threads = os.environ.get("SHATTERBOX_CPU_THREADS")
-    options = {"cpu_max_num_threads": int(threads) if threads else usable_cpu_count()}
+    options = {"cpu_max_num_threads": env_threads("SHATTERBOX_CPU_THREADS") or usable_cpu_count()}
     ti.init(arch=getattr(ti, ARCHES[arch]), default_fp=fp, default_ip=ti.i32, random_seed=0,
             offline_cache=True, log_level=ti.WARN, **options)
     return current_arch()
@@ -59,3 +58,14 @@ def usable_cpu_count() -> int:
     except (OSError, ValueError):
         pass
     return max(1, cores)
+
+
+def env_threads(name: str) -> int | None:
+    """A thread count from environment variable `name` (None when unset or empty)."""
+    value = os.environ.get(name, "").strip()
+    if not value:
+        return None
+    if not value.isdigit() or int(value) < 1:
+        from sim.scene.spec import SceneError  # the CLI's clear one-line error, exit code 2
+        raise SceneError(f"{value!r} is not a whole number of threads >= 1", "environment", name)
+    return int(value)

@@ -58,12 +58,11 @@ def frame_loop_threads(scene, n_elements: int) -> int:
     sim.frame_loop_threads; 0 = all of them), one where the wall is too small to split. Spinning
     threads need a core each: runs side by side set SHATTERBOX_CPU_THREADS (sim.step.runtime) or
     SHATTERBOX_FRAME_LOOP_THREADS."""
-    import os
-    from sim.step.runtime import usable_cpu_count
+    from sim.step.runtime import env_threads, usable_cpu_count
     cap = scene.sim.frame_loop_threads or MAX_FRAME_LOOP_THREADS
-    # SHATTERBOX_FRAME_LOOP_THREADS caps it for every scene of a process (the test suite's
-    # workers, which share the cores but keep Taichi's threads for the parallel loops)
-    cap = min(cap, int(os.environ.get("SHATTERBOX_FRAME_LOOP_THREADS") or MAX_FRAME_LOOP_THREADS))
+    # SHATTERBOX_FRAME_LOOP_THREADS caps it for every scene of a process, leaving Taichi's threads
+    # (the parallel loops, the build's kernels) as they are
+    cap = min(cap, env_threads("SHATTERBOX_FRAME_LOOP_THREADS") or MAX_FRAME_LOOP_THREADS)
     # never more than the cores: a thread spinning at a barrier for a thread that has no core
     # waits out the scheduler's time slice (Taichi may have been initialised with more threads)
     threads = min(cap, MAX_FRAME_LOOP_THREADS, ti.lang.impl.current_cfg().cpu_max_num_threads, usable_cpu_count())
