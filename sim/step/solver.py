@@ -280,43 +280,37 @@ class Solver:
                     t = slot // THREAD_STRIDE
                     for k in range(count):
                         close = ti.select(k > 0, 1, 0)
-                        if t == 0:  # loop 1's counter is idle until the next barrier: reset loop 2's
-                            sync[SYNC_NEXT[1]] = 0
-                        taken = 0
-                        while True:
-                            lo = self._claim(SYNC_NEXT[0], self.n_bodies_loop, t, taken)
-                            if lo < 0:
-                                break
-                            taken += 1
-                            for i in range(lo, ti.min(lo + CHUNK, self.n_bodies_loop)):
-                                self._open(i, k, advance, close)
-                        self._barrier()
-                        if t == 0:
-                            sync[SYNC_NEXT[2]] = 0
-                        # the bond loop's live length: the bonds broken before the last compaction
-                        # are past its end
-                        n_bonds = ti.max(self.n, self.scratch.n_active_bonds[None])
-                        taken = 0
-                        while True:
-                            lo = self._claim(SYNC_NEXT[1], n_bonds, t, taken)
-                            if lo < 0:
-                                break
-                            taken += 1
-                            for i in range(lo, ti.min(lo + CHUNK, n_bonds)):
-                                self._bonds(i, k, advance)
-                        self._barrier()
-                        if t == 0:
-                            sync[SYNC_NEXT[0]] = 0
-                        taken = 0
-                        while True:
-                            lo = self._claim(SYNC_NEXT[2], self.n + self.b, t, taken)
-                            if lo < 0:
-                                break
-                            taken += 1
-                            for i in range(lo, ti.min(lo + CHUNK, self.n + self.b)):
-                                self._gather(i, k, advance)
-                        self._barrier()
+                        for loop in ti.static(range(3)):
+                            if t == 0:  # the next loop's counter is idle (its last use ended two barriers ago)
+                                sync[SYNC_NEXT[(loop + 1) % 3]] = 0
+                            length = self._loop_length(loop)
+                            taken = 0
+                            while True:
+                                lo = self._claim(SYNC_NEXT[loop], length, t, taken)
+                                if lo < 0:
+                                    break
+                                taken += 1
+                                for i in range(lo, ti.min(lo + CHUNK, length)):
+                                    if ti.static(loop == 0):
+                                        self._open(i, k, advance, close)
+                                    elif ti.static(loop == 1):
+                                        self._bonds(i, k, advance)
+                                    else:
+                                        self._gather(i, k, advance)
+                            self._barrier()
         self._close(count, advance)
+
+    @ti.func
+    def _loop_length(self, loop: ti.template()):
+        """Indices of the step's loop 1, 2 or 3 (0, 1, 2) as the threaded frame loop runs them: the
+        bond loop only to its live length (the bonds broken before the last compaction are past
+        its end)."""
+        length = self.n + self.b
+        if ti.static(loop == 0):
+            length = self.n_bodies_loop
+        elif ti.static(loop == 1):
+            length = ti.max(self.n, self.scratch.n_active_bonds[None])
+        return length
 
     @ti.func
     def _claim(self, counter, length, t, taken):
