@@ -2,10 +2,11 @@
 
     python bench/peer.py [--steps 20000] [--repeats 2] [--no-lammps]
 
-The engine runs the same centres (`bench/peer/wall_xyz.txt`, explicit elements), the same bonds
-(every pair closer than 2.6 r), the same stiffness (2e7 N/m for bonds and contacts), ball and time
-step (5e-6 s), with its own defaults for everything the two codes model differently (damping,
-breaking criteria; LAMMPS holds the bottom row fixed, the engine lets the floor carry it).
+The engine runs the same centres (`bench/peer/wall_xyz.txt`, explicit elements, numbered in Morton
+order as LAMMPS sorts its atoms), the same bonds (every pair closer than 2.6 r), the same stiffness
+(2e7 N/m for bonds and contacts), ball and time step (5e-6 s), with its own defaults for everything
+the two codes model differently (damping, breaking criteria; LAMMPS holds the bottom row fixed, the
+engine lets the floor carry it).
 Particle-steps per second = 2049 (the wall and the ball) x steps / stepping time, as the LAMMPS
 harness counts them from its "Loop time". LAMMPS runs with 2 MPI ranks, one thread each.
 """
@@ -36,7 +37,11 @@ def peer_scene(steps: int = STEPS, step_loop: str = "auto"):
     """The peer's wall as an engine scene (explicit elements and bonds)."""
     from scipy.spatial import cKDTree
     from sim import scene_from_dict
+    from sim.build.packing import spatial_order
+    # the same centres in Morton order, as the engine numbers the walls it packs (and as LAMMPS
+    # sorts its atoms spatially by default, atom_modify sort): neighbours close in memory
     pos = np.loadtxt(PEER / "wall_xyz.txt")
+    pos = pos[spatial_order(pos, 2.0 * RADIUS_M)]
     pairs = sorted(cKDTree(pos).query_pairs(BOND_CUT_RADII * RADIUS_M))
     frame_steps = 2000  # 100 frames per simulated second at dt = 5e-6 s
     return scene_from_dict({

@@ -7,7 +7,7 @@ import math
 
 import taichi as ti
 
-from sim.step.quat import angle_between, quat_conj, quat_mul, quat_rotate, quat_rotate_inv, sin_f32, twist_angle
+from sim.step.quat import angle_between, quat_conj, quat_mul, quat_rotate, sin_f32, twist_angle
 
 
 @ti.func
@@ -96,26 +96,52 @@ def bond_state(xa, qa, va, wa, attach_a, xb, qb, vb, wb, attach_b, rest_length):
     The spring joins two attachment points fixed in the elements' body frames, both at the bond
     midpoint at rest; their gap is the paper's displacement from the initial relative position
     measured in the elements' own frames (eq. 7), so the spring restores length and direction, and
-    a rigid motion of the pair costs nothing. Returns: axial strain, the bond direction in a's and
-    in b's body frame (a -> b and b -> a), signed twist angle about the rest axis of a, world lever
-    arms of both ends, the gap b - a between the attachment points and its rate, and the unit
-    vector a -> b (the twist torque's axis).
+    a rigid motion of the pair costs nothing. Returns: axial strain, signed twist angle about the
+    rest axis of a, the world lever arms of both attachment points, the gap b - a between them and
+    its rate, the centre line d = xb - xa and its unit vector (the twist torque's axis).
     """
-    ra = quat_rotate(qa, attach_a)
-    rb = quat_rotate(qb, attach_b)
-    gap = (xb + rb) - (xa + ra)
-    gap_vel = (vb + wb.cross(rb)) - (va + wa.cross(ra))
-    # forces act at the point halfway between the attachment points: the same torques for the
-    # spring (force parallel to the gap), and the damping force no longer creates angular momentum
-    ra += 0.5 * gap
-    rb -= 0.5 * gap
+    lever_a = quat_rotate(qa, attach_a)
+    lever_b = quat_rotate(qb, attach_b)
+    gap = (xb + lever_b) - (xa + lever_a)
+    gap_vel = (vb + wb.cross(lever_b)) - (va + wa.cross(lever_a))
     d = xb - xa
     inv_rest = 1.0 / rest_length
     dist = d.norm()
     strain = (dist - rest_length) * inv_rest
     q_rel = quat_mul(quat_conj(qa), qb)  # b's orientation seen in a's body frame
     twist = twist_angle(q_rel, attach_a * (2.0 * inv_rest))  # |attach_a| is half the rest length
-    return strain, quat_rotate_inv(qa, d), quat_rotate_inv(qb, -d), twist, ra, rb, gap, gap_vel, d / dist
+    return strain, twist, lever_a, lever_b, gap, gap_vel, d, d / dist
+
+
+@ti.func
+def spring_arms(lever_a, lever_b, gap):
+    """The spring's lever arms: its forces act halfway between the attachment points, which gives
+    the same torques for the spring (force parallel to the gap), and the damping force no longer
+    creates angular momentum."""
+    return lever_a + 0.5 * gap, lever_b - 0.5 * gap
+
+
+# the bend bound's slack: far above f32 rounding of the angles it adds (~1e-7 rad), far below a
+# breaking angle (bond_break_bend_rad 0.06 x p)
+BEND_BOUND_SLACK_RAD = 1e-5
+
+
+@ti.func
+def bend_clear(d, lever, tilt, limit):
+    """Whether a bond end certainly bends by less than `limit` (rad), without rotating d into the
+    element's frame (two of the bond loop's four rotations, for the few bonds near breaking only).
+
+    The end's bend angle is angle(d, R ref) with R its orientation and ref its reference direction;
+    its lever arm is R attach, and angle(attach, ref) = tilt (fixed when the reference is taken). On
+    the sphere angle(d, R ref) <= angle(d, R attach) + tilt, so angle(d, lever) < limit - tilt means
+    no bend break: the same answer as bend_exceeds wherever this says clear."""
+    clear_angle = limit - tilt - BEND_BOUND_SLACK_RAD
+    out = False
+    if clear_angle > 0.0 and clear_angle < 0.5 * math.pi:  # the sine is monotonic below pi / 2
+        s = sin_f32(clear_angle)
+        c = d.cross(lever)
+        out = d.dot(lever) > 0.0 and c.dot(c) < s * s * d.dot(d) * lever.dot(lever)
+    return out
 
 
 @ti.func

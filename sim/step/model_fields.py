@@ -122,6 +122,9 @@ class ModelFields:
         self.bond_ref_dir_a = ti.Vector.field(3, float, mb)
         self.bond_ref_dir_b = ti.Vector.field(3, float, mb)
         self.bond_ref_twist = ti.field(float, mb)
+        # rad, each end's angle between its attachment point and its reference direction (body
+        # frame): the bond loop's cheap bend bound (sim.step.forces.bend_clear) adds it
+        self.bond_ref_tilt = ti.Vector.field(2, float, mb)
         self.elem_anchor_ref = ti.Vector.field(3, float, n)
 
     def upload(self, model: Model):
@@ -163,6 +166,7 @@ class ModelFields:
             self.bond_ref_dir_a[m] = self.bond_attach_a[m]  # body-frame a -> b at rest (a scale of it)
             self.bond_ref_dir_b[m] = self.bond_attach_b[m]
             self.bond_ref_twist[m] = 0.0
+            self.bond_ref_tilt[m] = ti.Vector([0.0, 0.0])
             self.bond_adj_slot[m] = ti.Vector([bond_slot[m, 0], bond_slot[m, 1]])
         for e in range(2 * self.bond_capacity):
             self.adj_bond[e] = adj_bond[e]

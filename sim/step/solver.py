@@ -31,10 +31,11 @@ from dataclasses import dataclass
 import taichi as ti
 
 from sim.step.control import Control
-from sim.step.forces import bend_exceeds, bond_state, contact_energy, floor_contact, sphere_contact
+from sim.step.forces import (bend_clear, bend_exceeds, bond_state, contact_energy, floor_contact, spring_arms,
+                              sphere_contact)
 from sim.step.model_fields import ModelFields
 from sim.step.neighbours import NeighbourGrid, ball_in_play
-from sim.step.quat import quat_from_rotvec, quat_mul
+from sim.step.quat import angle_between, quat_from_rotvec, quat_mul, quat_rotate_inv
 from sim.step.state import State
 
 
@@ -209,13 +210,16 @@ class Solver:
         for m in range(self.m):
             if m < md.params.n_bonds[None]:
                 a, b = md.bond_pairs[m][0], md.bond_pairs[m][1]
-                strain, dir_a, dir_b, twist, ra, rb, gap, gap_vel, axis = bond_state(
+                strain, twist, lever_a, lever_b, gap, gap_vel, d, axis = bond_state(
                     s.elem_pos[a], s.elem_quat[a], s.elem_vel[a], s.elem_omega[a], md.bond_attach_a[m],
                     s.elem_pos[b], s.elem_quat[b], s.elem_vel[b], s.elem_omega[b], md.bond_attach_b[m],
                     md.bond_rest_length[m])
+                dir_a, dir_b = quat_rotate_inv(s.elem_quat[a], d), quat_rotate_inv(s.elem_quat[b], -d)
                 md.bond_ref_strain[m] = strain
                 md.bond_ref_dir_a[m] = dir_a
                 md.bond_ref_dir_b[m] = dir_b
+                md.bond_ref_tilt[m] = ti.Vector([angle_between(md.bond_attach_a[m], dir_a),
+                                                 angle_between(md.bond_attach_b[m], dir_b)])
                 md.bond_ref_twist[m] = twist
         for i in range(self.n):
             md.elem_anchor_ref[i] = s.elem_pos[i]
@@ -242,28 +246,35 @@ class Solver:
         # statement there (even an argument passed to a function) is a serial task, a launch of
         # its own on a GPU
         for i in range(self.n_bodies_loop):
-            self._open(i, k, advance, close)
+            h, t_now, parity = self._clock(k, advance)
+            self._open(i, h, t_now, parity, close)
         for i in range(self.n_bonds_loop):
-            self._bonds(i, k, advance)
+            h, t_now, parity = self._clock(k, advance)
+            self._bonds(i, t_now, self._rebuild_now(parity))
         for i in range(self.n + self.b):
-            self._gather(i, k, advance)
+            h, t_now, parity = self._clock(k, advance)
+            self._gather(i, self._rebuild_now(parity))
 
     @ti.kernel
     def _steps_serial(self, count: ti.i32, advance: ti.i32):
         # the same steps, their loops nested in a serial loop: one launch, no thread-pool round
         # trip per loop (which at a few thousand elements costs more than the loop's work).
         # The three loops are written out in both kernels: a function holding them, called with
-        # the arguments, would add a serial task to every parallel step
+        # the arguments, would add a serial task to every parallel step. Here the step's clock and
+        # rebuild decision are taken once per step, not per loop index (the loads cannot be
+        # hoisted past the loops' stores to other fields: the compiler cannot tell them apart)
         if ti.static(self.threads == 1):  # on one core
             ti.loop_config(serialize=True)
             for k in range(count):
                 close = ti.select(k > 0, 1, 0)
+                h, t_now, parity = self._clock(k, advance)
                 for i in range(self.n_bodies_loop):
-                    self._open(i, k, advance, close)
+                    self._open(i, h, t_now, parity, close)
+                rebuild = self._rebuild_now(parity)  # loop 1 has tracked the moves
                 for i in range(self.n_bonds_loop):
-                    self._bonds(i, k, advance)
+                    self._bonds(i, t_now, rebuild)
                 for i in range(self.n + self.b):
-                    self._gather(i, k, advance)
+                    self._gather(i, rebuild)
         else:
             # shared by `threads` threads, an OpenMP-style parallel region: every thread runs the
             # whole frame, takes chunks of each loop from a shared counter (the busy part of a
@@ -280,7 +291,11 @@ class Solver:
                     t = slot // THREAD_STRIDE
                     for k in range(count):
                         close = ti.select(k > 0, 1, 0)
+                        h, t_now, parity = self._clock(k, advance)
+                        rebuild = False
                         for loop in ti.static(range(3)):
+                            if ti.static(loop == 1):  # after the barrier: every move is tracked
+                                rebuild = self._rebuild_now(parity)
                             if t == 0:  # the next loop's counter is idle (its last use ended two barriers ago)
                                 sync[SYNC_NEXT[(loop + 1) % 3]] = 0
                             length = self._loop_length(loop)
@@ -292,11 +307,11 @@ class Solver:
                                 taken += 1
                                 for i in range(lo, ti.min(lo + CHUNK, length)):
                                     if ti.static(loop == 0):
-                                        self._open(i, k, advance, close)
+                                        self._open(i, h, t_now, parity, close)
                                     elif ti.static(loop == 1):
-                                        self._bonds(i, k, advance)
+                                        self._bonds(i, t_now, rebuild)
                                     else:
-                                        self._gather(i, k, advance)
+                                        self._gather(i, rebuild)
                             self._barrier()
         self._close(count, advance)
 
@@ -376,8 +391,7 @@ class Solver:
 
     # ------------------------------------------------------------------ loop 1: bodies
     @ti.func
-    def _open(self, k, k_step, advance, close):
-        h, t_now, parity = self._clock(k_step, advance)
+    def _open(self, k, h, t_now, parity, close):
         self.grid.open_step(k, parity)
         if k < self.n:
             if ti.static(self.verlet):
@@ -529,13 +543,12 @@ class Solver:
             sc.bond_compactions[None] += 1
 
     @ti.func
-    def _bonds(self, k, k_step, advance):
+    def _bonds(self, k, t_now, rebuild):
         """Loop index k of the bond loop (a compile-time bound and a test, not range(n_active_bonds):
         Vulkan launches a loop with a run-time bound over a grid for the largest possible count,
         60x slower steps on lavapipe)."""
         s, sc = self.state, self.scratch
-        h, t_now, parity = self._clock(k_step, advance)
-        if k < self.n and self._rebuild_now(parity):
+        if k < self.n and rebuild:
             self.grid.insert(k, s.elem_pos[k], self.model.params.cell_size[None])
         if k < sc.n_active_bonds[None]:
             self._bond_force(sc.bond_active[k], t_now)
@@ -546,18 +559,19 @@ class Solver:
         a, b = md.bond_pairs[m][0], md.bond_pairs[m][1]
         if s.bond_intact[m] and (self._is_awake(a) or self._is_awake(b)):  # two sleepers hold still
             k_b, k_t = P.k_b[None], P.k_t[None]
-            strain, dir_a, dir_b, twist, ra, rb, gap, gap_vel, axis = bond_state(
-                s.elem_pos[a], s.elem_quat[a], s.elem_vel[a], s.elem_omega[a], md.bond_attach_a[m],
-                s.elem_pos[b], s.elem_quat[b], s.elem_vel[b], s.elem_omega[b], md.bond_attach_b[m], md.bond_rest_length[m])
+            qa, qb = s.elem_quat[a], s.elem_quat[b]
+            strain, twist, lever_a, lever_b, gap, gap_vel, d, axis = bond_state(
+                s.elem_pos[a], qa, s.elem_vel[a], s.elem_omega[a], md.bond_attach_a[m],
+                s.elem_pos[b], qb, s.elem_vel[b], s.elem_omega[b], md.bond_attach_b[m], md.bond_rest_length[m])
             p = c.bond_strength[m]
             code = 0
             if c.breaking_enabled[None]:
-                code = self._break_code(m, strain, dir_a, dir_b, twist, p)
+                code = self._break_code(m, strain, twist, d, lever_a, lever_b, qa, qb, p)
                 if ti.static(self.sleep_on):
                     # a sleeper is a fixed end: wake it once the bond carries a good part of
                     # what would break it, so slow creep cannot snap bonds against it
                     if code == 0 and not (self._is_awake(a) and self._is_awake(b)):
-                        if self._break_code(m, strain, dir_a, dir_b, twist, p * P.wake_load[None]) != 0:
+                        if self._break_code(m, strain, twist, d, lever_a, lever_b, qa, qb, p * P.wake_load[None]) != 0:
                             self._wake(a)
                             self._wake(b)
             if code != 0:
@@ -574,6 +588,7 @@ class Solver:
             else:
                 fa = k_b * gap + P.eta_b[None] * gap_vel
                 t_twist = k_t * twist * axis
+                ra, rb = spring_arms(lever_a, lever_b, gap)
                 self._end_loads(m, fa, ra.cross(fa) + t_twist, rb.cross(-fa) - t_twist)
 
     @ti.func
@@ -587,7 +602,7 @@ class Solver:
         sc.end_torque[slot[1]] = torque_b
 
     @ti.func
-    def _break_code(self, m, strain, dir_a, dir_b, twist, p):
+    def _break_code(self, m, strain, twist, d, lever_a, lever_b, qa, qb, p):
         """Which criterion (1 stretch, 2 bend, 3 twist; 0 none) bond m passes at strength p,
         measured from the reference state (the settled, self-loaded wall), so a weak bond is not
         broken by the weight it already carried when the wall stood."""
@@ -595,18 +610,28 @@ class Solver:
         code = 0
         if ti.abs(strain - md.bond_ref_strain[m]) > P.eps_break[None] * p:
             code = 1
-        elif bend_exceeds(dir_a, md.bond_ref_dir_a[m], dir_b, md.bond_ref_dir_b[m], P.bend_break[None] * p):
+        elif self._bends_past(m, d, lever_a, lever_b, qa, qb, P.bend_break[None] * p):
             code = 2
         elif ti.abs(twist - md.bond_ref_twist[m]) > P.twist_break[None] * p:
             code = 3
         return code
 
+    @ti.func
+    def _bends_past(self, m, d, lever_a, lever_b, qa, qb, limit):
+        """Whether bond m bends past `limit` (rad) at either end: the bound first (bend_clear), the
+        exact angles in the ends' body frames only where it cannot tell."""
+        md = self.model
+        tilt = md.bond_ref_tilt[m]
+        out = False
+        if not (bend_clear(d, lever_a, tilt[0], limit) and bend_clear(-d, lever_b, tilt[1], limit)):
+            out = bend_exceeds(quat_rotate_inv(qa, d), md.bond_ref_dir_a[m], quat_rotate_inv(qb, -d),
+                               md.bond_ref_dir_b[m], limit)
+        return out
+
     # ------------------------------------------------------------------ loop 3: gather
     @ti.func
-    def _gather(self, i, k_step, advance):
+    def _gather(self, i, rebuild):
         P, s = self.model.params, self.state
-        h, t_now, parity = self._clock(k_step, advance)
-        rebuild = self._rebuild_now(parity)
         if i < self.n:
             if rebuild:
                 self.grid.build_list(i, s.elem_pos, P.list_reach[None])
