@@ -6,7 +6,7 @@ ball has moved more than half the skin since (two bodies closing in each move at
 they are remade only then. The step tracks the largest move (an atomic max, read first).
 
 Made in two passes that fit the step's own loops (`sim.step.solver`), so a rebuild costs no launch
-of its own: the step's first loop empties the buckets, its second puts each element into the
+of its own: the step's first loop empties the buckets (after a step that filled them), its second puts each element into the
 bucket of its cell (a slot taken with one atomic add), its third makes each body's list from the
 27 cells around it and sorts it (the bucket order is the threads' order; sorted lists keep the
 contact sums, and so the results, the same on every run). Whether this step rebuilds is decided
@@ -60,6 +60,9 @@ class NeighbourGrid:
         self.drift2 = ti.field(float, 2)            # m^2, largest squared move, by step parity
         self.rebuild_request = ti.field(ti.i32, ())  # 2 written by the host, 1 this step, 0 none
         self.builds = ti.field(ti.i32, ())          # rebuilds so far (benchmarks and tests)
+        # 1 when the last step's second loop filled the buckets: the next step's first loop empties
+        # them (emptying 2n buckets every step was ~3 % of a step; lists are remade every ~100)
+        self.buckets_filled = ti.field(ti.i32, ())
         self.overflow = ti.field(ti.i32, ())        # most bodies a list or bucket had beyond capacity
 
     @ti.func
@@ -78,15 +81,20 @@ class NeighbourGrid:
     # --- the step's first loop ------------------------------------------------
     @ti.func
     def open_step(self, k, parity):
-        """Loop index k of the step's first loop: empty bucket k; index 0 also moves the request on
-        and resets the other parity's move."""
+        """Loop index k of the step's first loop: empty bucket k if the last step filled them; index
+        0 also moves the request on and resets the other parity's move."""
         if k == 0:
             self.drift2[1 - parity] = 0.0
             request = self.rebuild_request[None]
             if request > 0:
                 self.rebuild_request[None] = request - 1
-        if k < self.n_buckets:
+        if k < self.n_buckets and self.buckets_filled[None]:
             self.bucket_count[k] = 0
+
+    @ti.func
+    def first_loop_length(self, n_bodies):
+        """How much of the first loop has work: the buckets only after a step that filled them."""
+        return ti.select(self.buckets_filled[None] != 0, ti.max(n_bodies, self.n_buckets), n_bodies)
 
     @ti.func
     def moved(self, i, x, parity):
@@ -108,6 +116,13 @@ class NeighbourGrid:
         return self.rebuild_request[None] == 1 or self.drift2[parity] > (0.5 * skin) ** 2
 
     # --- the second loop ------------------------------------------------------
+    @ti.func
+    def second_loop(self, k, rebuild):
+        """Loop index k of the step's second loop: index 0 notes whether this step fills the buckets
+        (read by the next step's first loop, behind the barrier between them)."""
+        if k == 0:
+            self.buckets_filled[None] = ti.cast(rebuild, ti.i32)
+
     @ti.func
     def insert(self, i, x, cell_size):
         c = ti.cast(ti.floor(x / cell_size), ti.i32)

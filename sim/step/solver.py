@@ -268,12 +268,12 @@ class Solver:
             for k in range(count):
                 close = ti.select(k > 0, 1, 0)
                 h, t_now, parity = self._clock(k, advance)
-                for i in range(self.n_bodies_loop):
+                for i in range(self._loop_length(0)):
                     self._open(i, h, t_now, parity, close)
                 rebuild = self._rebuild_now(parity)  # loop 1 has tracked the moves
-                for i in range(self.n_bonds_loop):
+                for i in range(self._loop_length(1)):
                     self._bonds(i, t_now, rebuild)
-                for i in range(self.n + self.b):
+                for i in range(self._loop_length(2)):
                     self._gather(i, rebuild)
         else:
             # shared by `threads` threads, an OpenMP-style parallel region: every thread runs the
@@ -317,12 +317,12 @@ class Solver:
 
     @ti.func
     def _loop_length(self, loop: ti.template()):
-        """Indices of the step's loop 1, 2 or 3 (0, 1, 2) as the threaded frame loop runs them: the
-        bond loop only to its live length (the bonds broken before the last compaction are past
-        its end)."""
+        """Indices of the step's loop 1, 2 or 3 (0, 1, 2) as the serial frame loop runs them: the
+        buckets only when they are to be emptied, the bond loop only to its live length (the bonds
+        broken before the last compaction are past its end)."""
         length = self.n + self.b
         if ti.static(loop == 0):
-            length = self.n_bodies_loop
+            length = self.grid.first_loop_length(self.n + self.b)
         elif ti.static(loop == 1):
             length = ti.max(self.n, self.scratch.n_active_bonds[None])
         return length
@@ -548,6 +548,7 @@ class Solver:
         Vulkan launches a loop with a run-time bound over a grid for the largest possible count,
         60x slower steps on lavapipe)."""
         s, sc = self.state, self.scratch
+        self.grid.second_loop(k, rebuild)
         if k < self.n and rebuild:
             self.grid.insert(k, s.elem_pos[k], self.model.params.cell_size[None])
         if k < sc.n_active_bonds[None]:
