@@ -689,15 +689,17 @@ class Solver:
         g = self.grid
         for slot in range(g.nbr_count[i]):
             j = g.nbr_list[i, slot]
-            if ti.static(self.sleep_on):
-                dj = s.elem_pos[j] - xi
-                if dj.dot(dj) < 4.0 * r * r:  # touching (squared: no square root)
+            xj = s.elem_pos[j]
+            dj = xj - xi
+            # most listed neighbours do not touch: only a touching one's motion is read
+            if dj.dot(dj) < 4.0 * r * r:  # squared: no square root
+                if ti.static(self.sleep_on):
                     kept_awake |= self._wake_or_kept_awake(j, moving, still2)
-            fc, tc = sphere_contact(xi, vi, wi, r, s.elem_pos[j], s.elem_vel[j], s.elem_omega[j], r, k_c, eta_cn, eta_ct, mu)
-            force += fc
-            torque += tc
-            if feed:  # each element of a pair takes half the contact spring's energy
-                e_contact += 0.5 * contact_energy(xi, r, s.elem_pos[j], r, k_c)
+                fc, tc = sphere_contact(xi, vi, wi, r, xj, s.elem_vel[j], s.elem_omega[j], r, k_c, eta_cn, eta_ct, mu)
+                force += fc
+                torque += tc
+                if feed:  # each element of a pair takes half the contact spring's energy
+                    e_contact += 0.5 * contact_energy(xi, r, xj, r, k_c)
         for slot in range(g.elem_ball_count[i]):
             k = g.elem_ball[i, slot]
             if s.ball_active[k]:
