@@ -138,7 +138,9 @@ def bend_clear(d, lever, tilt, limit):
     clear_angle = limit - tilt - BEND_BOUND_SLACK_RAD
     out = False
     if clear_angle > 0.0 and clear_angle < 0.5 * math.pi:  # the sine is monotonic below pi / 2
-        s = sin_f32(clear_angle)
+        # sin x >= x - x^3 / 6 for x >= 0 (and > 0 below pi / 2): a lower bound is as safe, and
+        # costs three operations rather than a series (it clears 1e-4 less of a 0.3 rad limit)
+        s = clear_angle * (1.0 - clear_angle * clear_angle * (1.0 / 6.0))
         c = d.cross(lever)
         out = d.dot(lever) > 0.0 and c.dot(c) < s * s * d.dot(d) * lever.dot(lever)
     return out
