@@ -14,7 +14,8 @@ trips (the neighbour grid, the bond loop's compaction and the clock need no loop
      contacts.
 
 The last step of a call is closed by `_finish` (the closing half kick, the clock, the bond loop's
-compaction): a frame of steps needs one host synchronisation, when the caller reads the state.
+compaction; in the serial loop the closing half kick is one more pass of loop 1): a frame of steps
+needs one host synchronisation, when the caller reads the state.
 Every loop writes only its own element's / bond's / ball's outputs (forces are *gathered*, never
 scattered with atomics), which keeps results bit-for-bit deterministic on a given arch.
 
@@ -247,7 +248,7 @@ class Solver:
         # its own on a GPU
         for i in range(self.n_bodies_loop):
             h, t_now, parity = self._clock(k, advance)
-            self._open(i, h, t_now, parity, close)
+            self._open(i, h, t_now, parity, close, 1)
         for i in range(self.n_bonds_loop):
             h, t_now, parity = self._clock(k, advance)
             self._bonds(i, t_now, self._rebuild_now(parity))
@@ -262,19 +263,23 @@ class Solver:
         # The three loops are written out in both kernels: a function holding them, called with
         # the arguments, would add a serial task to every parallel step. Here the step's clock and
         # rebuild decision are taken once per step, not per loop index (the loads cannot be
-        # hoisted past the loops' stores to other fields: the compiler cannot tell them apart)
+        # hoisted past the loops' stores to other fields: the compiler cannot tell them apart).
+        # With Verlet the last step's closing half kick is one more pass of the first loop
+        # (opening = 0), not a loop of its own: one inlined copy of the bodies' code, not two
+        steps = count + advance * ti.static(int(self.verlet))
         if ti.static(self.threads == 1):  # on one core
             ti.loop_config(serialize=True)
-            for k in range(count):
-                close = ti.select(k > 0, 1, 0)
+            for k in range(steps):
+                close, opening = ti.select(k > 0, 1, 0), ti.select(k < count, 1, 0)
                 h, t_now, parity = self._clock(k, advance)
                 for i in range(self._loop_length(0)):
-                    self._open(i, h, t_now, parity, close)
-                rebuild = self._rebuild_now(parity)  # loop 1 has tracked the moves
-                for i in range(self._loop_length(1)):
-                    self._bonds(i, t_now, rebuild)
-                for i in range(self._loop_length(2)):
-                    self._gather(i, rebuild)
+                    self._open(i, h, t_now, parity, close, opening)
+                if opening:
+                    rebuild = self._rebuild_now(parity)  # loop 1 has tracked the moves
+                    for i in range(self._loop_length(1)):
+                        self._bonds(i, t_now, rebuild)
+                    for i in range(self._loop_length(2)):
+                        self._gather(i, rebuild)
         else:
             # shared by `threads` threads, an OpenMP-style parallel region: every thread runs the
             # whole frame, takes chunks of each loop from a shared counter (the busy part of a
@@ -289,31 +294,35 @@ class Solver:
             for slot in range(self.threads * THREAD_STRIDE):
                 if slot % THREAD_STRIDE == 0:
                     t = slot // THREAD_STRIDE
-                    for k in range(count):
-                        close = ti.select(k > 0, 1, 0)
+                    for k in range(steps):
+                        close, opening = ti.select(k > 0, 1, 0), ti.select(k < count, 1, 0)
                         h, t_now, parity = self._clock(k, advance)
                         rebuild = False
                         for loop in ti.static(range(3)):
-                            if ti.static(loop == 1):  # after the barrier: every move is tracked
-                                rebuild = self._rebuild_now(parity)
-                            if t == 0:  # the next loop's counter is idle (its last use ended two barriers ago)
-                                sync[SYNC_NEXT[(loop + 1) % 3]] = 0
-                            length = self._loop_length(loop)
-                            taken = 0
-                            while True:
-                                lo = self._claim(SYNC_NEXT[loop], length, t, taken)
-                                if lo < 0:
-                                    break
-                                taken += 1
-                                for i in range(lo, ti.min(lo + CHUNK, length)):
-                                    if ti.static(loop == 0):
-                                        self._open(i, h, t_now, parity, close)
-                                    elif ti.static(loop == 1):
-                                        self._bonds(i, t_now, rebuild)
-                                    else:
-                                        self._gather(i, rebuild)
-                            self._barrier()
-        self._close(count, advance)
+                            run = 1  # the closing pass runs the first loop only (every thread alike)
+                            if ti.static(loop > 0):
+                                run = opening
+                            if run:
+                                if ti.static(loop == 1):  # after the barrier: every move is tracked
+                                    rebuild = self._rebuild_now(parity)
+                                if t == 0:  # the next loop's counter is idle (its last use ended two barriers ago)
+                                    sync[SYNC_NEXT[(loop + 1) % 3]] = 0
+                                length = self._loop_length(loop)
+                                taken = 0
+                                while True:
+                                    lo = self._claim(SYNC_NEXT[loop], length, t, taken)
+                                    if lo < 0:
+                                        break
+                                    taken += 1
+                                    for i in range(lo, ti.min(lo + CHUNK, length)):
+                                        if ti.static(loop == 0):
+                                            self._open(i, h, t_now, parity, close, opening)
+                                        elif ti.static(loop == 1):
+                                            self._bonds(i, t_now, rebuild)
+                                        else:
+                                            self._gather(i, rebuild)
+                                self._barrier()
+        self._close_clock(count, advance)
 
     @ti.func
     def _loop_length(self, loop: ti.template()):
@@ -358,7 +367,8 @@ class Solver:
 
     @ti.kernel
     def _finish(self, count: ti.i32, advance: ti.i32):
-        self._close(count, advance)
+        self._close_bodies(advance)
+        self._close_clock(count, advance)
 
     @ti.func
     def _clock(self, k, advance):
@@ -373,17 +383,21 @@ class Solver:
         return self.grid.rebuild_now(parity, self.model.params.skin[None])
 
     @ti.func
-    def _close(self, count, advance):
-        """The end of a call of `count` steps: the last step's closing half kick and sleep test, the
-        clock, and the bond loop's compaction (in a serial task: a few times per break-up)."""
-        P, s = self.model.params, self.state
-        h = P.dt[None] * advance
+    def _close_bodies(self, advance):
+        """The last step's closing half kick and sleep test (the parallel loop's end of a call)."""
+        h = self.model.params.dt[None] * advance
         if ti.static(self.verlet):
             for i in range(self.n + self.b):  # the test inside: a loop inside an `if` runs serially
                 if advance and i < self.n:
                     self._close_element(i, h)
                 elif advance:
                     self._kick_ball(i - self.n, 0.5 * h)
+
+    @ti.func
+    def _close_clock(self, count, advance):
+        """The end of a call of `count` steps: the clock, and the bond loop's compaction (in a
+        serial task: a few times per break-up)."""
+        P, s = self.model.params, self.state
         s.step_index[None] += count * advance
         s.time[None] = ti.cast(s.step_index[None], float) * P.dt[None]
         if ti.static(self.compaction_on):
@@ -391,21 +405,26 @@ class Solver:
 
     # ------------------------------------------------------------------ loop 1: bodies
     @ti.func
-    def _open(self, k, h, t_now, parity, close):
-        self.grid.open_step(k, parity)
+    def _open(self, k, h, t_now, parity, close, opening):
+        """Loop index k of the step's first loop: the closing half kick of the step before (close),
+        then this step's opening half kick and drift (opening = 0 at the end of a call: only the
+        close)."""
+        if opening:
+            self.grid.open_step(k, parity)
         if k < self.n:
             if ti.static(self.verlet):
                 if close:
                     self._close_element(k, h)
-                self._kick(k, 0.5 * h)
-                self._drift(k, h, parity)
+                if opening:
+                    self._kick(k, 0.5 * h)
+                    self._drift(k, h, parity)
             else:  # symplectic Euler: the kick with this position's forces, then the drift
                 self._kick(k, h)
                 self._drift(k, h, parity)
                 if ti.static(self.sleep_on):
                     self._sleep_or_wake(k)
         elif k < self.n + self.b:
-            self._open_ball(k - self.n, h, close, parity, t_now)
+            self._open_ball(k - self.n, h, close, opening, parity, t_now)
 
     @ti.func
     def _close_element(self, i, h):
@@ -450,24 +469,26 @@ class Solver:
             s.ball_omega[k] += h_kick * s.ball_torque[k] * s.ball_inv_inertia[k]
 
     @ti.func
-    def _open_ball(self, k, h, close, parity, t_now):
+    def _open_ball(self, k, h, close, opening, parity, t_now):
         s, c = self.state, self.control
         if s.ball_active[k]:
             if ti.static(self.verlet):
                 if close:
                     self._kick_ball(k, 0.5 * h)
-                self._kick_ball(k, 0.5 * h)
+                if opening:
+                    self._kick_ball(k, 0.5 * h)
             else:
                 self._kick_ball(k, h)
-            s.ball_pos[k] += h * s.ball_vel[k]
-            s.ball_quat[k] = quat_mul(quat_from_rotvec(h * s.ball_omega[k]), s.ball_quat[k]).normalized()
-        elif t_now >= c.ball_launch_time[k]:
+            if opening:
+                s.ball_pos[k] += h * s.ball_vel[k]
+                s.ball_quat[k] = quat_mul(quat_from_rotvec(h * s.ball_omega[k]), s.ball_quat[k]).normalized()
+        elif opening and t_now >= c.ball_launch_time[k]:
             s.ball_active[k] = 1  # enters with zero force: its contacts are computed this step
             # where it would be had it flown since its launch time (no step is lost)
             s.ball_pos[k] += (t_now - c.ball_launch_time[k]) * s.ball_vel[k]
             s.ball_force[k] = ti.Vector([0.0, 0.0, 0.0])
             s.ball_torque[k] = ti.Vector([0.0, 0.0, 0.0])
-        if self._ball_in_play(k):  # the others have no list to keep valid
+        if opening and self._ball_in_play(k):  # the others have no list to keep valid
             self.grid.ball_moved(k, s.ball_pos[k], parity)
 
     @ti.func
