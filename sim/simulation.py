@@ -30,6 +30,7 @@ KEEP = object()  # regroup(): keep the current map
 
 
 FREE_FALL_M = 10.0  # m: the speed limit of check_health allows a fall from this high
+FIRE_BACKOFF_M = 2.0  # m: how far back along its flight `fire` may move a ball's start off the pieces in its way
 
 
 class SimulationDiverged(RuntimeError):
@@ -255,8 +256,9 @@ class Simulation:
     def fire(self, position, velocity, radius_m: float = 0.08, density_kg_m3: float = 7800.0,
              recycle: bool = False) -> int:
         """Launch a ball now from a free slot; returns the slot, or -1 when all slots are used
-        (with recycle=True the oldest slot is reused instead). SceneError for a ball too fast for
-        the built time step (it would tunnel)."""
+        (with recycle=True the oldest slot is reused instead). A start inside elements or balls is
+        moved back along the flight until clear (`_clear_start`). SceneError for a ball too fast
+        for the built time step (it would tunnel), or with no clear start."""
         from sim.build.travel import round_down, max_fire_speed
         speed, fastest = float(np.linalg.norm(velocity)), max_fire_speed(self.scene, self.model.elem_radius, radius_m)
         if speed > fastest:  # the step is fixed once built: a faster ball would tunnel (sim/build/travel.py)
@@ -269,11 +271,39 @@ class Simulation:
             if not recycle:
                 return -1
             slot = slot % self.state.n_balls
+        start = self._clear_start(position, velocity, radius_m, slot)
         mass, inertia = ball_mass_inertia(radius_m, density_kg_m3)
-        self._place_ball(slot, position, velocity, radius_m, mass, inertia, self.time_s)
+        self._place_ball(slot, start, velocity, radius_m, mass, inertia, self.time_s)
         self.fastest_launch_m_s = max(self.fastest_launch_m_s, float(np.linalg.norm(velocity)))
         self.control.shots_used += 1
         return slot
+
+    def _clear_start(self, position, velocity, radius_m: float, slot: int) -> np.ndarray:
+        """Where a ball fired from `position` starts: there, or moved back against its flight until
+        it overlaps no element and no other ball in play. A ball placed inside pieces of the wall
+        (flying debris in front of it, a click in the middle of a heap) pushes them out within a
+        step at hundreds of m/s: the run blows up. SceneError when nothing is clear within
+        FIRE_BACKOFF_M."""
+        position, velocity = np.asarray(position, np.float64), np.asarray(velocity, np.float64)
+        others = [(self.state.elem_pos.to_numpy().astype(np.float64), np.full(self.model.n_elements, self.model.elem_radius))]
+        active = self.state.ball_active.to_numpy().astype(bool)
+        in_play = active | np.isfinite(self.control.ball_launch_time.to_numpy())
+        in_play[slot] = False  # the slot being (re)used
+        if in_play.any():
+            others.append((self.state.ball_pos.to_numpy().astype(np.float64)[in_play],
+                           self.state.ball_radius.to_numpy().astype(np.float64)[in_play]))
+        centres = np.concatenate([c for c, _ in others])
+        reach = np.concatenate([r for _, r in others]) + radius_m
+        speed = float(np.linalg.norm(velocity))
+        back = -velocity / speed if speed > 0.0 else np.zeros(3)
+        step = self.model.elem_radius if speed > 0.0 else np.inf
+        for k in range(int(FIRE_BACKOFF_M / step) + 1 if speed > 0.0 else 1):
+            start = position + back * (k * step)
+            if np.all(np.sum((centres - start) ** 2, axis=1) >= reach ** 2):
+                return start
+        raise SceneError(f"a {radius_m:g} m ball fired from {tuple(round(float(x), 4) for x in position)} would start "
+                         f"inside elements or balls, and nothing is clear within {FIRE_BACKOFF_M:g} m behind it along "
+                         f"its flight: fire from further away", "fire", "position")
 
     def _place_ball(self, slot, position, velocity, radius_m, mass_kg, inertia_kg_m2, launch_time_s, notify=True):
         """The one place a ball slot is set up: the step launches it at its time. The solver is told
