@@ -1,12 +1,8 @@
 """Fine debris: shed at the energy threshold, Rosin-Rammler sizes, ballistic flight, floor bounce
 and rest, no effect on the elements, and no kernel launch at all when they are off."""
-import json
-import subprocess
-import sys
-
 import numpy as np
 import pytest
-from conftest import ROOT, SCENES, precision_for, tol, cpu_only
+from conftest import SCENES, precision_for, tol, cpu_only
 
 from sim import Simulation, load_scene
 from sim.step.debris import CONTACT_RADIUS, rosin_rammler_cdf
@@ -150,38 +146,28 @@ def test_debris_bounce_then_rest_on_the_floor(arch):
 
 
 # --- cost when off ------------------------------------------------------------------------------
-LAUNCH_COUNT = """
-import json, sys
-import taichi as ti
-ti.init(arch=ti.cpu, kernel_profiler=True, default_fp=ti.f32, log_level=ti.ERROR)
-from taichi.profiler import kernel_profiler as kp
-from sim import Simulation, load_scene
-prof = kp.get_default_kernel_profiler()
-out = {}
-for on in ("false", "true"):
-    sim = Simulation.from_scene(load_scene(sys.argv[1], ["debris.enabled=" + on]))
-    sim.step_frame()  # compile
-    ti.profiler.clear_kernel_profiler_info()
-    for _ in range(3):
-        sim.step_frame()
-    prof._update_records()
-    prof._count_statistics()
-    launches = {}
-    for task, stat in prof._statistical_results.items():  # one record per offloaded task
-        kernel = task.split("_c")[0]
-        launches[kernel] = max(launches.get(kernel, 0), stat.counter)
-    out[on] = {"launches": launches, "steps": sim.state.steps}
-print(json.dumps(out))
-"""
+def _launches_per_3_frames(monkeypatch, debris: str) -> dict:
+    """Every Taichi kernel launched in 3 frames after the first (which compiles), by kernel name:
+    each call of a kernel from Python is one launch (the kernels' own loops are not launches)."""
+    import collections
+    from taichi.lang import kernel_impl
+    sim = Simulation.from_scene(load_scene(SCENES / "tiny_wall.toml", ["debris.enabled=" + debris]), arch="cpu")
+    sim.step_frame()
+    launches, call = collections.Counter(), kernel_impl.Kernel.__call__
+
+    def counted(kernel, *args, **kwargs):
+        launches[kernel.func.__name__] += 1
+        return call(kernel, *args, **kwargs)
+
+    with monkeypatch.context() as patch:
+        patch.setattr(kernel_impl.Kernel, "__call__", counted)
+        for _ in range(3):
+            sim.step_frame()
+    return {"launches": dict(launches), "steps": sim.state.steps}
 
 
-@pytest.mark.slow
-def test_debris_off_launch_no_kernel():
-    proc = subprocess.run([sys.executable, "-c", LAUNCH_COUNT, str(SCENES / "tiny_wall.toml")],
-                          cwd=ROOT, capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stderr
-    out = json.loads(proc.stdout.strip().splitlines()[-1])
-    off, on = out["false"], out["true"]
+def test_debris_off_launch_no_kernel(monkeypatch):
+    off, on = _launches_per_3_frames(monkeypatch, "false"), _launches_per_3_frames(monkeypatch, "true")
     per_3_frames = 3 * load_scene(SCENES / "tiny_wall.toml").steps_per_frame
     # debris off: exactly one step-loop launch per frame (the 120-element wall steps serially, a
     # frame's steps in one launch), nothing else at all; and as many steps as the frames need

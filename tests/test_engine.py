@@ -140,3 +140,28 @@ def test_the_serial_loop_is_refused_off_the_cpu(arch):
         Simulation.from_scene(scene, arch=arch, precision=precision_for(arch))
     auto = Simulation.from_scene(load_scene(SCENES / "two_bonded.toml"), arch=arch, precision=precision_for(arch))
     assert not auto.solver.serial
+
+
+def test_a_ball_fired_from_inside_the_wall_starts_clear_of_it():
+    """A ball fired from inside the wall (a click on a heap of pieces, debris in front of the wall)
+    starts moved back along its flight until it overlaps nothing, and the hit runs without blowing
+    up (placed inside, it flung elements out at 216 m/s within two frames). With no flight to move
+    back along, the fire is refused with a clear error."""
+    from sim.scene.spec import SceneError
+    sim = Simulation.from_scene(load_scene(SCENES / "tiny_wall.toml"), arch="cpu")
+    sim.step_frame()
+    pos = sim.state.elem_pos.to_numpy().astype(np.float64)
+    aim = pos[len(pos) // 2] + np.array([0.0, 0.0, 0.01])
+    radius = 0.08
+    slot = sim.fire(aim, (0.0, 0.0, -15.0), radius_m=radius, density_kg_m3=7800.0)
+    start = sim.state.ball_pos.to_numpy()[slot].astype(np.float64)
+    assert np.allclose(start[:2], aim[:2]) and start[2] > aim[2]  # moved back along its flight (+z)
+    assert np.linalg.norm(pos - start, axis=1).min() >= radius + sim.model.elem_radius
+    r = sim.model.elem_radius
+    assert start[2] <= pos[:, 2].max() + r + radius + r + 1e-9  # just clear of the wall's face (steps of r)
+    for _ in range(10):
+        sim.step_frame()
+        sim.check_health()
+    assert sim.summary()["bonds_broken"] > 0  # it hit the wall
+    with pytest.raises(SceneError, match="would start inside"):
+        sim.fire(sim.state.elem_pos.to_numpy()[0], (0.0, 0.0, 0.0), radius_m=radius)

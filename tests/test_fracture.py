@@ -143,3 +143,64 @@ def test_anchors_under_the_brittle_region_let_go_first():
     assert len(broken["shape"]) > 0 and not hard[broken["shape"]].any()
     assert len(broken["literal"]) == 0
     assert hard[s.model.anchor_elem].any() and (~hard[s.model.anchor_elem]).any()
+
+
+def _rotate(axis_angle, v):
+    """Rodrigues: v rotated by the rotation vector axis_angle (numpy, rows)."""
+    angle = np.linalg.norm(axis_angle, axis=1, keepdims=True)
+    k = axis_angle / np.maximum(angle, 1e-300)
+    return (v * np.cos(angle) + np.cross(k, v) * np.sin(angle)
+            + k * np.sum(k * v, axis=1, keepdims=True) * (1.0 - np.cos(angle)))
+
+
+def test_bend_bound_clears_only_bends_below_the_limit():
+    """The bond loop's cheap bend test (bend_clear, no rotation into the body frame) may say
+    "clear" only where the exact test (bend_exceeds) finds no break: 20000 random bond ends with
+    their reference tilted up to 0.02 rad from the attachment point, bent from 0 to 0.3 rad, at
+    limits from 0.001 to 0.3 rad; and it must clear most of the ends well inside the limit."""
+    import taichi as ti
+    from sim.step.runtime import init_taichi
+    from sim.step.forces import bend_clear, bend_exceeds
+    from sim.step.quat import angle_between, quat_rotate, quat_rotate_inv
+    init_taichi("cpu", "f32")  # the default precision, where rounding is coarsest (as this file's runs)
+    rng = np.random.default_rng(7)
+    n = 20_000
+
+    def random_dirs(count):
+        v = rng.standard_normal((count, 3))
+        return v / np.linalg.norm(v, axis=1, keepdims=True)
+
+    quat = rng.standard_normal((n, 4))
+    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+    attach = 0.017 * random_dirs(n)                                   # body frame, half a bond
+    tilt = rng.uniform(0.0, 0.02, n)
+    side = np.cross(attach, random_dirs(n))
+    side /= np.linalg.norm(side, axis=1, keepdims=True)
+    ref = _rotate(side * tilt[:, None], attach) * 2.0                # the reference direction, body frame
+    bend = rng.uniform(0.0, 0.3, n)
+    side2 = np.cross(ref, random_dirs(n))
+    side2 /= np.linalg.norm(side2, axis=1, keepdims=True)
+    d_body = _rotate(side2 * bend[:, None], ref) * rng.uniform(0.9, 1.1, n)[:, None]
+    limit = rng.uniform(0.001, 0.3, n)
+    out = np.zeros((n, 3), np.int32)
+
+    @ti.kernel
+    def evaluate(q: ti.types.ndarray(), att: ti.types.ndarray(), rf: ti.types.ndarray(), db: ti.types.ndarray(),
+                 lim: ti.types.ndarray(), res: ti.types.ndarray()):
+        for i in range(n):
+            qi = ti.Vector([q[i, 0], q[i, 1], q[i, 2], q[i, 3]])
+            a = ti.Vector([att[i, 0], att[i, 1], att[i, 2]])
+            r = ti.Vector([rf[i, 0], rf[i, 1], rf[i, 2]])
+            d = quat_rotate(qi, ti.Vector([db[i, 0], db[i, 1], db[i, 2]]))  # the centre line, world frame
+            tilt_i = angle_between(a, r)  # as capture_reference measures it
+            res[i, 0] = ti.cast(bend_clear(d, quat_rotate(qi, a), tilt_i, lim[i]), ti.i32)
+            dir_body = quat_rotate_inv(qi, d)
+            res[i, 1] = ti.cast(bend_exceeds(dir_body, r, dir_body, r, lim[i]), ti.i32)
+
+    evaluate(quat, attach, ref, d_body, limit, out)
+    clear, exceeds = out[:, 0].astype(bool), out[:, 1].astype(bool)
+    assert exceeds.sum() > 0.3 * n and (~exceeds).sum() > 0.3 * n  # both sides of the limit are tried
+    assert not np.any(clear & exceeds)
+    well_inside = bend + tilt < 0.9 * limit
+    assert well_inside.sum() > 0.1 * n
+    assert clear[well_inside].mean() > 0.99
