@@ -285,20 +285,15 @@ class Simulation:
         step at hundreds of m/s: the run blows up. SceneError when nothing is clear within
         FIRE_BACKOFF_M."""
         position, velocity = np.asarray(position, np.float64), np.asarray(velocity, np.float64)
-        others = [(self.state.elem_pos.to_numpy().astype(np.float64), np.full(self.model.n_elements, self.model.elem_radius))]
-        active = self.state.ball_active.to_numpy().astype(bool)
-        in_play = active | np.isfinite(self.control.ball_launch_time.to_numpy())
+        r = self.model.elem_radius
+        in_play = self.state.ball_active.to_numpy().astype(bool) | np.isfinite(self.control.ball_launch_time.to_numpy())
         in_play[slot] = False  # the slot being (re)used
-        if in_play.any():
-            others.append((self.state.ball_pos.to_numpy().astype(np.float64)[in_play],
-                           self.state.ball_radius.to_numpy().astype(np.float64)[in_play]))
-        centres = np.concatenate([c for c, _ in others])
-        reach = np.concatenate([r for _, r in others]) + radius_m
+        centres = np.concatenate([self.state.elem_pos.to_numpy(), self.state.ball_pos.to_numpy()[in_play]]).astype(np.float64)
+        reach = np.concatenate([np.full(self.model.n_elements, r), self.state.ball_radius.to_numpy()[in_play]]) + radius_m
         speed = float(np.linalg.norm(velocity))
-        back = -velocity / speed if speed > 0.0 else np.zeros(3)
-        step = self.model.elem_radius if speed > 0.0 else np.inf
-        for k in range(int(FIRE_BACKOFF_M / step) + 1 if speed > 0.0 else 1):
-            start = position + back * (k * step)
+        back = -velocity / speed * r if speed > 0.0 else np.zeros(3)  # one step of r back along the flight
+        for k in range(int(FIRE_BACKOFF_M / r) + 1 if speed > 0.0 else 1):
+            start = position + k * back
             if np.all(np.sum((centres - start) ** 2, axis=1) >= reach ** 2):
                 return start
         raise SceneError(f"a {radius_m:g} m ball fired from {tuple(round(float(x), 4) for x in position)} would start "

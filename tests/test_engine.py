@@ -159,6 +159,9 @@ def test_a_ball_fired_from_inside_the_wall_starts_clear_of_it():
     assert np.linalg.norm(pos - start, axis=1).min() >= radius + sim.model.elem_radius
     r = sim.model.elem_radius
     assert start[2] <= pos[:, 2].max() + r + radius + r + 1e-9  # just clear of the wall's face (steps of r)
+    second = sim.fire(aim, (0.0, 0.0, -15.0), radius_m=radius, density_kg_m3=7800.0)  # the same click again
+    assert second != slot
+    assert np.linalg.norm(sim.state.ball_pos.to_numpy()[second] - start) >= 2 * radius  # clear of the first ball
     for _ in range(10):
         sim.step_frame()
         sim.check_health()
