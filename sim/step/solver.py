@@ -367,7 +367,10 @@ class Solver:
 
     @ti.kernel
     def _finish(self, count: ti.i32, advance: ti.i32):
-        self._close_bodies(advance)
+        if ti.static(self.verlet):  # the last step's closing half kick: the first loop's closing pass
+            for i in range(self.n + self.b):
+                h, t_now, parity = self._clock(count, advance)
+                self._open(i, h, t_now, parity, advance, 0)
         self._close_clock(count, advance)
 
     @ti.func
@@ -381,17 +384,6 @@ class Solver:
     @ti.func
     def _rebuild_now(self, parity):
         return self.grid.rebuild_now(parity, self.model.params.skin[None])
-
-    @ti.func
-    def _close_bodies(self, advance):
-        """The last step's closing half kick and sleep test (the parallel loop's end of a call)."""
-        h = self.model.params.dt[None] * advance
-        if ti.static(self.verlet):
-            for i in range(self.n + self.b):  # the test inside: a loop inside an `if` runs serially
-                if advance and i < self.n:
-                    self._close_element(i, h)
-                elif advance:
-                    self._kick_ball(i - self.n, 0.5 * h)
 
     @ti.func
     def _close_clock(self, count, advance):
