@@ -30,14 +30,33 @@ sys.path.insert(0, str(ROOT))
 SCENES = Path(__file__).resolve().parent / "scenes"
 
 
-def vulkan_available() -> bool:
+def vulkan_probe(attempts: int = 3) -> tuple[bool, str]:
+    """Whether Taichi starts on Vulkan, tried in a subprocess (a broken driver may crash it).
+
+    Tried up to `attempts` times: one CI run saw the probe fail in one test process while the
+    Vulkan tests of the other passed on the same machine; the reason (exit code, the end of what
+    it printed) is kept for the failure message. The probe runs in the repository, not wherever a
+    test left the working directory.
+    """
     import subprocess
     code = "import taichi as ti; ti.init(arch=ti.vulkan, log_level=ti.ERROR); import sys; " \
            "sys.exit(0 if ti.lang.impl.current_cfg().arch == ti.vulkan else 3)"
-    try:
-        return subprocess.run([sys.executable, "-c", code], capture_output=True, timeout=120).returncode == 0
-    except (OSError, subprocess.TimeoutExpired):
-        return False
+    reason = ""
+    for attempt in range(attempts):
+        try:
+            run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                                 timeout=120, cwd=ROOT)
+        except (OSError, subprocess.TimeoutExpired) as error:
+            reason = f"attempt {attempt + 1}: {error!r}"
+            continue
+        if run.returncode == 0:
+            return True, ""
+        reason = f"attempt {attempt + 1}: exit code {run.returncode}; " + (run.stdout + run.stderr)[-800:]
+    return False, reason
+
+
+def vulkan_available() -> bool:
+    return vulkan_probe()[0]
 
 
 _VULKAN = None
@@ -49,10 +68,11 @@ def arch(request):
     global _VULKAN
     if request.param == "vulkan":
         if _VULKAN is None:
-            _VULKAN = vulkan_available()
-        if not _VULKAN:
+            _VULKAN = vulkan_probe()
+        if not _VULKAN[0]:
             if os.environ.get("SHATTERBOX_REQUIRE_VULKAN") == "1":
-                pytest.fail("Taichi's Vulkan backend is not available (install mesa-vulkan-drivers libvulkan1)")
+                pytest.fail("Taichi's Vulkan backend is not available (install mesa-vulkan-drivers "
+                            f"libvulkan1); the probe said: {_VULKAN[1]}")
             pytest.skip("Taichi's Vulkan backend is not available here")
     return request.param
 
