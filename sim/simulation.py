@@ -80,6 +80,7 @@ class Simulation:
         t0 = time.perf_counter()
         phases = dict(model.info.get("build_phases_s", {}), setup=t0 - setup_start)
         self._settled_pose = settle(model, self.state, self.control, self.solver, phases)
+        model.drop_stiffness()  # the stability bound's K, where no equilibrium took it
         self._sync()
         self.settle_time_s = time.perf_counter() - t0 if self._settled_pose is not None else 0.0
         self.build_phases_s = phases  # seconds per part of getting ready to step (summary's build_phases_s)

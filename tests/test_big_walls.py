@@ -97,6 +97,38 @@ def test_multigrid_equilibrium_balances_the_weight():
     assert u[:, 1].min() < 0  # it sags
 
 
+def test_the_stiffness_is_assembled_once_for_the_bound_and_the_equilibrium(monkeypatch):
+    """The stability bound's K goes on to the static equilibrium, which takes it (scales it in
+    place): one assembly per model, and the model keeps no K afterwards."""
+    import sim.build.stiffness as stiffness
+    from sim.build.stability import stable_dt
+    calls = []
+    real = stiffness.bonded_stiffness
+    monkeypatch.setattr(stiffness, "bonded_stiffness", lambda model: calls.append(1) or real(model))
+    model = small_model()
+    model.info.pop("stable_dt_s", None)
+    kept = model.stiffness()
+    stable_dt(model)
+    assert model.stiffness() is kept and len(calls) == 1
+    u, theta = static_equilibrium(model, np.array([0.0, -9.81, 0.0]))
+    assert len(calls) == 1 and model._stiffness is None
+    assert u[:, 1].min() < 0
+
+
+def test_small_pages_restore_numpys_huge_page_setting():
+    from sim.build.pages import _hugepage_switch, small_pages
+    switch = _hugepage_switch()
+    if switch is None:
+        pytest.skip("this numpy has no huge-page switch")
+    before = switch(True)
+    try:
+        with small_pages():
+            assert switch(False) is False  # off inside (switch returns the setting it replaces)
+        assert switch(True) is True        # on again after
+    finally:
+        switch(before)
+
+
 def test_trajectory_streams_to_disk_and_reads_back_stacked(tmp_path):
     model = small_model()
     rng = np.random.default_rng(1)

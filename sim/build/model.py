@@ -16,6 +16,7 @@ import numpy as np
 
 from sim.build.bonds import bond_adjacency, delaunay_bonds
 from sim.build.packing import PackingResult, min_centre_distance, pack_box, spatial_order
+from sim.build.pages import small_pages
 from sim.build.travel import check_reachable, travel_dt
 from sim.scene.spec import Scene
 
@@ -41,6 +42,9 @@ class Model:
     cells: object = None           # sim.build.voronoi.VoronoiCells in body frames, wall scenes only
     packing: Optional[PackingResult] = None
     info: dict = field(default_factory=dict)
+    # K of the bonded network, kept from the stability bound to the static equilibrium (both need it;
+    # its assembly takes seconds at 10^5 elements): derived from the fields above, never compared
+    _stiffness: object = field(default=None, init=False, repr=False, compare=False)
 
     @property
     def n_elements(self) -> int:
@@ -49,6 +53,23 @@ class Model:
     @property
     def n_bonds(self) -> int:
         return len(self.bond_pairs)
+
+    def stiffness(self):
+        """The bonded network's stiffness K (`sim.build.stiffness.bonded_stiffness`), assembled once
+        and kept until `take_stiffness`."""
+        if self._stiffness is None:
+            from sim.build.stiffness import bonded_stiffness
+            self._stiffness = bonded_stiffness(self)
+        return self._stiffness
+
+    def take_stiffness(self):
+        """K for its last user, who may change it in place: the model keeps no copy (4 GB at 10^6
+        elements)."""
+        stiffness, self._stiffness = self.stiffness(), None
+        return stiffness
+
+    def drop_stiffness(self):
+        self._stiffness = None
 
     def stable_dt_estimate(self) -> float:
         """The largest stable time step, s (`sim.build.stability`: the bonded network's highest
@@ -92,6 +113,7 @@ def _explicit_elements(scene: Scene):
     return pos, vel, omega, r, mass, None, None, None
 
 
+@small_pages()
 def build_model(scene: Scene, with_cells: bool = True, progress=None) -> Model:
     """Build the static model of a scene. `with_cells=False` skips the Voronoi cells (run-only).
     `model.info["build_phases_s"]` says how long each part took (packing, bonds, cells, stability)."""

@@ -25,6 +25,7 @@ import math
 import numpy as np
 
 from sim.build.blas import one_blas_thread
+from sim.build.pages import small_pages
 
 CONTACT_NEIGHBOURS = 12   # touching neighbours of a sphere among equal spheres (kissing number)
 LANCZOS_TOL = 1e-4        # relative accuracy of the eigenvalue; the result is raised by 10x this
@@ -33,12 +34,11 @@ GERSHGORIN_ONLY_ABOVE = 2_000_000  # bonds: beyond this the per-element Gershgor
 
 def _bond_operator(model, inv_sqrt_mass, inv_sqrt_inertia):
     """y = D K D x for the bonded network, D = M^-1/2 (6 dof per element: translation, rotation),
-    K assembled once as 6 x 6 blocks (sim/build/stiffness.py): one sparse product per Lanczos step."""
+    K assembled as 6 x 6 blocks (sim/build/stiffness.py): one sparse product per Lanczos step."""
     import scipy.sparse.linalg as sla
-    from sim.build.stiffness import bonded_stiffness
     n = model.n_elements
     scale = np.concatenate([np.repeat(inv_sqrt_mass[:, None], 3, 1), np.repeat(inv_sqrt_inertia[:, None], 3, 1)], 1).ravel()
-    stiffness = bonded_stiffness(model)
+    stiffness = model.stiffness()  # kept for the static equilibrium, which takes it
 
     def matvec(x):
         return scale * (stiffness @ (scale * np.asarray(x).ravel()))
@@ -80,6 +80,7 @@ def bonded_eigenvalue(model) -> float:
     return lam * (1.0 + 10.0 * LANCZOS_TOL)
 
 
+@small_pages()
 def stable_dt(model) -> float:
     """The step bound (s) of a model: see the module docstring."""
     scene, mat = model.scene, model.scene.material

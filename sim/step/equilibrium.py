@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from sim.build.blas import one_blas_thread
-from sim.build.stiffness import bonded_stiffness
+from sim.build.pages import small_pages
 
 
 # the coarsest multigrid level keeps up to 1/16 of the elements as aggregates (6 dof each), at
@@ -58,7 +58,7 @@ def scaled_system(model, gravity):
     """The system the multigrid solves: (D K D, D, D f, D^-1 B) with D = diag(K)^-1/2 as a (6N,)
     vector, f the elements' weights and B the rigid modes (q = D x solves K q = f)."""
     n = model.n_elements
-    scaled = bonded_stiffness(model)
+    scaled = model.take_stiffness()  # the stability bound's K when it was assembled for it: scaled in place
     diag = scaled.diagonal()
     scale = 1.0 / np.sqrt(np.where(diag > 0, diag, 1.0))
     _scale_blocks(scaled, scale.reshape(n, 6))
@@ -72,12 +72,19 @@ def coarse_options(n_elements: int) -> dict:
     return dict(max_coarse=int(np.clip(COARSE_FRACTION * n_elements, COARSE_MIN, COARSE_MAX)), coarse_solver="splu")
 
 
-def static_equilibrium(model, gravity, rtol: float = 1e-10):
+# CG's relative residual on the scaled system: on the 10^5 wall 1e-6 takes 25 iterations against 39
+# for 1e-10, and its displacements differ from 1e-10's by at most 1.4e-10 m (of 5 mm): 3000x below
+# an f32 position's rounding there (4.8e-7 m at 7 m), and the settle that follows takes over
+EQUILIBRIUM_RTOL = 1e-6
+
+
+@small_pages()
+def static_equilibrium(model, gravity, rtol: float = EQUILIBRIUM_RTOL):
     """Displacements u (N, 3) and small rotation vectors theta (N, 3) of the loaded wall.
 
     K q = f by conjugate gradients preconditioned with aggregation multigrid (pyamg) on the
     symmetrically scaled system (rotations and translations differ by r^2 in stiffness): 10^5
-    elements in ~20 s where Jacobi-preconditioned CG took ~7 min."""
+    elements in ~14 s where Jacobi-preconditioned CG took ~7 min."""
     import pyamg
     scaled, scale, rhs, modes = scaled_system(model, gravity)
     with one_blas_thread():
