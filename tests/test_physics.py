@@ -310,3 +310,20 @@ def test_fire_launches_a_ball_now_from_a_free_slot(arch):
     assert snap["ball_pos"][0, 2] == pytest.approx(1.0 - 2.0 * (sim.time_s - t_fire), abs=tol(arch, 1e-9, 1e-5))
     assert sim.fire((0, 5, 1), (0, 0, -2)) == 1 and sim.fire((0, 5, 1), (0, 0, -2)) == -1  # slots used up
 
+
+
+def test_a_slow_element_far_from_the_origin_moves_by_every_step():
+    """Positions are f64 on the CPU in f32 runs too: at 7 m from the origin one f32 step of a
+    position is 4.8e-7 m, and a drift of h v = 1e-7 m per step would round to nothing (the element
+    would never move; in a wall, the stiff bonds turned such rounding into a jitter that kept tall
+    walls from ever resting). Here 1000 steps of h v <= 1e-7 m move it by their sum."""
+    scene = load_scene(SCENES / "falling_sphere.toml", ['sim.precision="f32"', "sim.gravity_m_s2=[0.0, 0.0, 0.0]",
+                                                        "elements.positions_m=[[7.0, 7.0, 0.0]]",
+                                                        "elements.velocities_m_s=[[9e-5, 0.0, 0.0]]", "sim.sleep=false"])
+    sim = Simulation.from_scene(scene, arch="cpu")
+    assert sim.dt * 9e-5 < 1e-7
+    sim.step(1000)
+    x = sim.state.elem_pos.to_numpy()[0]
+    assert x[0] - 7.0 == pytest.approx(1000 * sim.dt * 9e-5, rel=1e-6)  # each step's h v in f32
+    assert x[1] == 7.0
+    sim.close()

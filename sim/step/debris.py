@@ -241,7 +241,7 @@ class Debris:
                 for k in range(pieces):
                     slot = (first + k) % self.cap
                     r_off = 0.5 * (0.5 * d) * _uniform(key, 8 * k + 1)
-                    self.pos[slot] = s.elem_pos[i] + r_off * _unit_vector(key, 8 * k + 2)
+                    self.pos[slot] = ti.cast(s.elem_pos[i], float) + r_off * _unit_vector(key, 8 * k + 2)
                     self.vel[slot] = s.elem_vel[i] + speed * _unit_vector(key, 8 * k + 4)
                     self.omega[slot] = sp.max_spin_rad_s[None] * _uniform(key, 8 * k + 6) * _unit_vector(key, 8 * k + 7)
                     self.quat[slot] = s.elem_quat[i]

@@ -34,15 +34,19 @@ def coulomb_cap(ft, fn, mu):
 
 
 @ti.func
-def contact_energy(xi, ri, xj, rj, k_n):
-    """Spring energy 0.5 k delta^2 of the normal contact spring of two spheres (0 apart), J."""
-    overlap = ti.max(0.0, ri + rj - (xj - xi).norm())
+def contact_energy(d, ri, rj, k_n):
+    """Spring energy 0.5 k delta^2 of the normal contact spring of two spheres with centres d =
+    xj - xi apart (0 apart), J."""
+    overlap = ti.max(0.0, ri + rj - d.norm())
     return 0.5 * k_n * overlap * overlap
 
 
 @ti.func
-def sphere_contact(xi, vi, wi, ri, xj, vj, wj, rj, k_n, eta_n, eta_t, mu):
-    """Force and torque on sphere i from sphere j when they overlap.
+def sphere_contact(d, vi, wi, ri, vj, wj, rj, k_n, eta_n, eta_t, mu):
+    """Force and torque on sphere i from sphere j, its centre d = xj - xi away, when they overlap.
+
+    The callers take d from the positions (f64 on the CPU) and round only it: a difference of
+    two rounded f32 positions would carry their rounding (2.4e-7 m at 2 m from the origin).
 
     Normal: linear spring on the overlap and dashpot on the normal relative velocity (eq. 5).
     Tangential: dashpot on the sliding velocity of the contact points (eq. 6), capped at mu x the
@@ -50,7 +54,6 @@ def sphere_contact(xi, vi, wi, ri, xj, vj, wj, rj, k_n, eta_n, eta_t, mu):
     """
     force = ti.Vector([0.0, 0.0, 0.0])
     torque = ti.Vector([0.0, 0.0, 0.0])
-    d = xj - xi
     d2 = d.dot(d)
     reach = ri + rj
     if d2 < reach * reach and d2 > 1e-24:  # the square root only for pairs that touch
@@ -71,11 +74,11 @@ def sphere_contact(xi, vi, wi, ri, xj, vj, wj, rj, k_n, eta_n, eta_t, mu):
 
 
 @ti.func
-def floor_contact(x, v, w, r, floor_y, k_n, eta_n, eta_t, mu):
-    """Force and torque on a sphere pressed into the floor plane y = floor_y."""
+def floor_contact(height, v, w, r, k_n, eta_n, eta_t, mu):
+    """Force and torque on a sphere whose centre is `height` above the floor plane, pressed into it."""
     force = ti.Vector([0.0, 0.0, 0.0])
     torque = ti.Vector([0.0, 0.0, 0.0])
-    overlap = r - (x[1] - floor_y)
+    overlap = r - height
     if overlap > 0.0:
         n = ti.Vector([0.0, 1.0, 0.0])
         arm = -r * n
@@ -90,8 +93,8 @@ def floor_contact(x, v, w, r, floor_y, k_n, eta_n, eta_t, mu):
 
 
 @ti.func
-def bond_state(xa, qa, va, wa, attach_a, xb, qb, vb, wb, attach_b, rest_length):
-    """Geometry of a gap spring between elements a and b.
+def bond_state(d, qa, va, wa, attach_a, qb, vb, wb, attach_b, rest_length):
+    """Geometry of a gap spring between elements a and b, whose centres are d = xb - xa apart.
 
     The spring joins two attachment points fixed in the elements' body frames, both at the bond
     midpoint at rest; their gap is the paper's displacement from the initial relative position
@@ -102,9 +105,8 @@ def bond_state(xa, qa, va, wa, attach_a, xb, qb, vb, wb, attach_b, rest_length):
     """
     lever_a = quat_rotate(qa, attach_a)
     lever_b = quat_rotate(qb, attach_b)
-    gap = (xb + lever_b) - (xa + lever_a)
+    gap = d + (lever_b - lever_a)
     gap_vel = (vb + wb.cross(lever_b)) - (va + wa.cross(lever_a))
-    d = xb - xa
     inv_rest = 1.0 / rest_length
     dist = d.norm()
     strain = (dist - rest_length) * inv_rest

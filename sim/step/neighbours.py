@@ -98,7 +98,7 @@ class NeighbourGrid:
 
     @ti.func
     def moved(self, i, x, parity):
-        self._track(x - self.pos_at_build[i], parity)
+        self._track(ti.cast(x - self.pos_at_build[i], float), parity)
 
     @ti.func
     def ball_moved(self, k, x, parity):
@@ -125,7 +125,7 @@ class NeighbourGrid:
 
     @ti.func
     def insert(self, i, x, cell_size):
-        c = ti.cast(ti.floor(x / cell_size), ti.i32)
+        c = ti.cast(ti.floor(ti.cast(x, float) / cell_size), ti.i32)
         self.elem_cell[i] = c
         h = hash_cell(c, self.n_buckets)
         slot = ti.atomic_add(self.bucket_count[h], 1)
@@ -151,7 +151,7 @@ class NeighbourGrid:
                     h = hash_cell(cc, self.n_buckets)
                     for slot in range(ti.min(self.bucket_count[h], BUCKET_CAPACITY)):
                         j = self.bucket_elem[h, slot]
-                        d = pos[j] - xi
+                        d = ti.cast(pos[j] - xi, float)  # positions may be f64 (sim.step.state.position_dtype)
                         # branch-free: which candidates pass is unpredictable, a branch per test cost 2x
                         ok = same_cell(self.elem_cell[j], cc) & (d.dot(d) < r2) & (j != i)
                         self.nbr_list[i, ti.min(count, cap)] = j
@@ -161,7 +161,7 @@ class NeighbourGrid:
             count = cap
         _sort_row(self.nbr_list, i, 0, count)
         self.nbr_count[i] = count
-        self.pos_at_build[i] = xi
+        self.pos_at_build[i] = ti.cast(xi, float)
 
     @ti.func
     def build_element_balls(self, i, xi, ball_pos, ball_radius, ball_active, launch_time, extra_reach):
@@ -170,7 +170,7 @@ class NeighbourGrid:
         these few rather than at every slot."""
         count = 0
         for k in range(self.b):
-            d = ball_pos[k] - xi
+            d = ti.cast(ball_pos[k] - xi, float)
             reach = ball_radius[k] + extra_reach
             if ball_in_play(ball_active, launch_time, k) and d.dot(d) < reach * reach:
                 self.elem_ball[i, ti.min(count, ELEMENT_BALLS)] = k
@@ -196,7 +196,7 @@ class NeighbourGrid:
                     first = count
                     for slot in range(ti.min(self.bucket_count[h], BUCKET_CAPACITY)):
                         j = self.bucket_elem[h, slot]
-                        d = pos[j] - xk
+                        d = ti.cast(pos[j] - xk, float)
                         if same_cell(self.elem_cell[j], cc) and d.dot(d) < reach * reach:
                             self.ball_list[k, ti.min(count, cap)] = j
                             count += 1

@@ -16,7 +16,7 @@ import taichi as ti
 from sim.build.model import Model
 from sim.step.control import Control
 from sim.step.solver import Solver
-from sim.step.state import State, np_float
+from sim.step.state import State, np_float, np_position
 
 
 def settle(model: Model, state: State, control: Control, solver: Solver, phases: dict | None = None) -> dict | None:
@@ -32,7 +32,7 @@ def settle(model: Model, state: State, control: Control, solver: Solver, phases:
         t0 = time.perf_counter()
         u, theta = static_equilibrium(model, scene.sim.gravity_m_s2)
         phases["equilibrium"] = time.perf_counter() - t0
-        state.elem_pos.from_numpy((model.elem_pos0 + u).astype(np_float()))
+        state.elem_pos.from_numpy((model.elem_pos0 + u).astype(np_position()))
         state.elem_quat.from_numpy(rotvec_to_quat(theta).astype(np_float()))
     launch = control.ball_launch_time.to_numpy()
     control.ball_launch_time.fill(np.inf)  # no ball flies while the wall settles

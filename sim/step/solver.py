@@ -212,9 +212,8 @@ class Solver:
             if m < md.params.n_bonds[None]:
                 a, b = md.bond_pairs[m][0], md.bond_pairs[m][1]
                 strain, twist, lever_a, lever_b, gap, gap_vel, d, axis = bond_state(
-                    s.elem_pos[a], s.elem_quat[a], s.elem_vel[a], s.elem_omega[a], md.bond_attach_a[m],
-                    s.elem_pos[b], s.elem_quat[b], s.elem_vel[b], s.elem_omega[b], md.bond_attach_b[m],
-                    md.bond_rest_length[m])
+                    self._between(a, b), s.elem_quat[a], s.elem_vel[a], s.elem_omega[a], md.bond_attach_a[m],
+                    s.elem_quat[b], s.elem_vel[b], s.elem_omega[b], md.bond_attach_b[m], md.bond_rest_length[m])
                 dir_a, dir_b = quat_rotate_inv(s.elem_quat[a], d), quat_rotate_inv(s.elem_quat[b], -d)
                 md.bond_ref_strain[m] = strain
                 md.bond_ref_dir_a[m] = dir_a
@@ -223,7 +222,15 @@ class Solver:
                                                  angle_between(md.bond_attach_b[m], dir_b)])
                 md.bond_ref_twist[m] = twist
         for i in range(self.n):
-            md.elem_anchor_ref[i] = s.elem_pos[i]
+            md.elem_anchor_ref[i] = ti.cast(s.elem_pos[i], float)
+
+    @ti.func
+    def _between(self, a, b):
+        """x_b - x_a in the kernels' float: subtracted in the positions' own precision (f64 on
+        the CPU, `sim.step.state.position_dtype`), then rounded, so it carries no position's
+        rounding (one f32 ulp is 4.8e-7 m at 4-8 m from the origin: the stiff springs turned it
+        into a jitter that kept tall walls from ever resting)."""
+        return ti.cast(self.state.elem_pos[b] - self.state.elem_pos[a], float)
 
     @ti.func
     def _list_intact_bonds(self):
@@ -449,8 +456,10 @@ class Solver:
     def _drift(self, i, h, parity):
         s = self.state
         if self._is_awake(i) and h != 0.0:
-            s.elem_pos[i] += h * s.elem_vel[i]
+            # the turn before the move: with f64 positions the other order made the loop 2x slower
+            # (38 -> 75 us on the peer scene, one thread; the compiler's code, not the arithmetic)
             s.elem_quat[i] = quat_mul(quat_from_rotvec(h * s.elem_omega[i]), s.elem_quat[i]).normalized()
+            s.elem_pos[i] += h * s.elem_vel[i]
             self.grid.moved(i, s.elem_pos[i], parity)
 
     @ti.func
@@ -575,8 +584,8 @@ class Solver:
             k_b, k_t = P.k_b[None], P.k_t[None]
             qa, qb = s.elem_quat[a], s.elem_quat[b]
             strain, twist, lever_a, lever_b, gap, gap_vel, d, axis = bond_state(
-                s.elem_pos[a], qa, s.elem_vel[a], s.elem_omega[a], md.bond_attach_a[m],
-                s.elem_pos[b], qb, s.elem_vel[b], s.elem_omega[b], md.bond_attach_b[m], md.bond_rest_length[m])
+                self._between(a, b), qa, s.elem_vel[a], s.elem_omega[a], md.bond_attach_a[m],
+                qb, s.elem_vel[b], s.elem_omega[b], md.bond_attach_b[m], md.bond_rest_length[m])
             p = c.bond_strength[m]
             code = 0
             if c.breaking_enabled[None]:
@@ -693,42 +702,42 @@ class Solver:
                     j = md.adj_other[e]
                     kept_awake |= self._wake_or_kept_awake(j, moving, still2)
         if s.elem_anchored[i]:  # a breakable zero-length gap spring to the element's initial point
-            offset = xi - md.elem_anchor_point[i]
+            offset = ti.cast(xi - md.elem_anchor_point[i], float)
             limit = P.anchor_break[None] * c.elem_anchor_strength[i]
-            if c.breaking_enabled[None] and (xi - md.elem_anchor_ref[i]).norm() > limit:
+            if c.breaking_enabled[None] and ti.cast(xi - md.elem_anchor_ref[i], float).norm() > limit:
                 s.elem_anchored[i] = 0
             else:
                 force += -P.k_b[None] * offset - P.eta_b[None] * vi
         g = self.grid
         for slot in range(g.nbr_count[i]):
             j = g.nbr_list[i, slot]
-            xj = s.elem_pos[j]
-            dj = xj - xi
+            dj = ti.cast(s.elem_pos[j] - xi, float)  # as _between
             # most listed neighbours do not touch: only a touching one's motion is read
             if dj.dot(dj) < 4.0 * r * r:  # squared: no square root
                 if ti.static(self.sleep_on):
                     kept_awake |= self._wake_or_kept_awake(j, moving, still2)
-                fc, tc = sphere_contact(xi, vi, wi, r, xj, s.elem_vel[j], s.elem_omega[j], r, k_c, eta_cn, eta_ct, mu)
+                fc, tc = sphere_contact(dj, vi, wi, r, s.elem_vel[j], s.elem_omega[j], r, k_c, eta_cn, eta_ct, mu)
                 force += fc
                 torque += tc
                 if feed:  # each element of a pair takes half the contact spring's energy
-                    e_contact += 0.5 * contact_energy(xi, r, xj, r, k_c)
+                    e_contact += 0.5 * contact_energy(dj, r, r, k_c)
         for slot in range(g.elem_ball_count[i]):
             k = g.elem_ball[i, slot]
             if s.ball_active[k]:
-                fc, tc = sphere_contact(xi, vi, wi, r, s.ball_pos[k], s.ball_vel[k], s.ball_omega[k],
-                                        s.ball_radius[k], k_c, eta_cn, eta_ct, mu)
+                dk = ti.cast(s.ball_pos[k] - xi, float)
+                fc, tc = sphere_contact(dk, vi, wi, r, s.ball_vel[k], s.ball_omega[k], s.ball_radius[k],
+                                        k_c, eta_cn, eta_ct, mu)
                 force += fc
                 torque += tc
                 if feed:  # a ball is one rigid body: the element takes all of it
-                    e_contact += contact_energy(xi, r, s.ball_pos[k], s.ball_radius[k], k_c)
+                    e_contact += contact_energy(dk, r, s.ball_radius[k], k_c)
         if ti.static(self.floor_on):
-            fc, tc = floor_contact(xi, vi, wi, r, P.floor_y[None], P.k_f[None], P.eta_fn[None], P.eta_ft[None],
-                                   P.mu_f[None])
+            height = ti.cast(xi[1] - P.floor_y[None], float)
+            fc, tc = floor_contact(height, vi, wi, r, P.k_f[None], P.eta_fn[None], P.eta_ft[None], P.mu_f[None])
             force += fc
             torque += tc
             if feed:
-                dip = ti.max(0.0, r - (xi[1] - P.floor_y[None]))
+                dip = ti.max(0.0, r - height)
                 e_contact += 0.5 * P.k_f[None] * dip * dip
         if feed:
             s.elem_contact_peak[i] = ti.max(s.elem_contact_peak[i], e_contact)
@@ -749,21 +758,21 @@ class Solver:
         wake_reach = rk + r + 0.5 * P.skin[None]  # a sleeper this close may be touched before the next step
         for slot in range(g.ball_count[k]):
             j = g.ball_list[k, slot]
+            dj = ti.cast(s.elem_pos[j] - xk, float)
             if ti.static(self.sleep_on):
-                if (s.elem_pos[j] - xk).norm() < wake_reach:
+                if dj.norm() < wake_reach:
                     self._wake(j)
-            fc, tc = sphere_contact(xk, vk, wk, rk, s.elem_pos[j], s.elem_vel[j], s.elem_omega[j], r,
-                                    k_c, eta_cn, eta_ct, mu)
+            fc, tc = sphere_contact(dj, vk, wk, rk, s.elem_vel[j], s.elem_omega[j], r, k_c, eta_cn, eta_ct, mu)
             force += fc
             torque += tc
         for o in range(self.b):
             if o != k and s.ball_active[o]:
-                fc, tc = sphere_contact(xk, vk, wk, rk, s.ball_pos[o], s.ball_vel[o], s.ball_omega[o],
+                fc, tc = sphere_contact(s.ball_pos[o] - xk, vk, wk, rk, s.ball_vel[o], s.ball_omega[o],
                                         s.ball_radius[o], k_c, eta_cn, eta_ct, mu)
                 force += fc
                 torque += tc
         if ti.static(self.floor_on):
-            fc, tc = floor_contact(xk, vk, wk, rk, P.floor_y[None], P.k_f[None], P.eta_fn[None],
+            fc, tc = floor_contact(xk[1] - P.floor_y[None], vk, wk, rk, P.k_f[None], P.eta_fn[None],
                                    P.eta_ft[None], P.mu_f[None])
             force += fc
             torque += tc

@@ -22,6 +22,24 @@ def np_float():
     return np.float64 if ti.lang.impl.get_runtime().default_fp == ti.f64 else np.float32
 
 
+def position_dtype():
+    """Taichi type of element positions: f64 on the CPU at either precision, else the default float.
+
+    In f32 a position is rounded to 2.4e-7 m at 2-4 m from the origin and 4.8e-7 m at 4-8 m; a
+    drift of h v below that is lost or rounded up, and the stiff bonds and contacts turned those
+    jumps into a jitter that kept every wall taller than ~4 m from ever falling asleep
+    (BENCHMARKS.md, "Float32 positions"). The kernels subtract positions in f64 and round the
+    difference; everything else stays in the default float. GPUs keep f32 (f64 is slow or absent
+    there)."""
+    cpu = ti.lang.impl.current_cfg().arch in (ti.x64, ti.arm64)
+    return ti.f64 if cpu else ti.lang.impl.get_runtime().default_fp
+
+
+def np_position():
+    """numpy float type of element positions (`position_dtype`)."""
+    return np.float64 if position_dtype() == ti.f64 else np.float32
+
+
 def padded(values, length: int, dtype, fill=0) -> np.ndarray:
     """values along axis 0, padded with `fill` to `length` (the padding slots of a bond capacity)."""
     values = np.asarray(values, dtype)
@@ -42,7 +60,7 @@ class State:
     def __init__(self, n_elements: int, bond_capacity: int, n_balls: int):
         n, mb, b = n_elements, bond_capacity, n_balls
         self.n_elements, self.bond_capacity, self.n_balls = n, mb, b
-        self.elem_pos = ti.Vector.field(3, float, n)
+        self.elem_pos = ti.Vector.field(3, position_dtype(), n)
         self.elem_vel = ti.Vector.field(3, float, n)
         self.elem_quat = ti.Vector.field(4, float, n)
         self.elem_omega = ti.Vector.field(3, float, n)
@@ -84,7 +102,7 @@ class State:
         self.n_bonds = bond_count
         self.steps = 0
         # one kernel writes every field (per-field from_numpy / fill would compile one kernel each)
-        self._reset(model.elem_pos0.astype(f), model.elem_vel0.astype(f), model.elem_omega0.astype(f), anchored,
+        self._reset(model.elem_pos0.astype(np_position()), model.elem_vel0.astype(f), model.elem_omega0.astype(f), anchored,
                     shots["pos"].astype(f), shots["vel"].astype(f), shots["radius"].astype(f),
                     (1.0 / shots["mass"]).astype(f), (1.0 / shots["inertia"]).astype(f), bond_count)
 
@@ -200,7 +218,7 @@ class State:
                 ball_mass: ti.types.ndarray(), time: ti.types.ndarray()):
         for i in range(self.n_elements):
             for c in ti.static(range(3)):
-                pos[i, c] = self.elem_pos[i][c]
+                pos[i, c] = ti.cast(self.elem_pos[i][c], float)  # snapshots keep the default float
                 vel[i, c] = self.elem_vel[i][c]
                 omega[i, c] = self.elem_omega[i][c]
             for c in ti.static(range(4)):
