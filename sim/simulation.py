@@ -79,7 +79,7 @@ class Simulation:
         self.regroup()
         t0 = time.perf_counter()
         phases = dict(model.info.get("build_phases_s", {}), setup=t0 - setup_start)
-        self._settled_pose = settle(model, self.state, self.control, self.solver, phases)
+        self._settled_pose, self.settle_steps = settle(model, self.state, self.control, self.solver, phases)
         model.drop_stiffness()  # the stability bound's K, where no equilibrium took it
         self._sync()
         self.settle_time_s = time.perf_counter() - t0 if self._settled_pose is not None else 0.0
@@ -414,6 +414,7 @@ class Simulation:
             "wall_time_s": self.wall_time_s,
             "settle_time_s": self.settle_time_s,
             "build_phases_s": self.build_phases_s,
+            "settle_steps": self.settle_steps,
             "element_steps_per_s": md.n_elements * steps / self.wall_time_s if self.wall_time_s > 0 else 0.0,
             "kinetic_energy_j": e["kinetic_j"],
             "energy_j": e,

@@ -28,6 +28,19 @@ def test_wall_stands_without_shots(standing):
     assert s["max_speed_m_s"] < 0.05
 
 
+def test_the_settle_ends_once_every_element_is_slower_than_its_rest_speed(standing):
+    """From the static solution the strip is at rest (every element slower than
+    wall.settle_rest_speed_m_s) long before its 0.05 s of settling: the settle stops there (and the
+    weakest bonds still survive it: test_weak_bonds_survive_the_walls_own_weight_after_settling)."""
+    from sim.step.settle import SETTLE_CHECK_STEPS, at_rest
+    full = round(standing.scene.wall.settle_s / standing.dt)
+    steps = standing.summary()["settle_steps"]
+    assert steps % SETTLE_CHECK_STEPS == 0 and 0 < steps < full
+    v = np.linalg.norm(standing.state.elem_vel.to_numpy(), axis=1).max()
+    r = standing.model.elem_radius
+    assert v > 0 and not at_rest(standing.state, r, 0.5 * v) and at_rest(standing.state, r, 2.0 * v + 1.0)
+
+
 @pytest.mark.slow
 def test_wall_breaks_into_fragments_when_shot():
     shots = [Shot(time_s=0.0, position_m=(0.0, 0.6, 0.2), velocity_m_s=(0.0, 0.0, -15.0), radius_m=0.08)]

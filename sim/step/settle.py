@@ -2,7 +2,8 @@
 
 The wall starts from the static solution of its bonds and anchors under gravity
 (`sim.step.equilibrium`), then steps with breaking off, sleeping off and a velocity drag, so what
-is left of the packing's stresses dies out; that rest state becomes t = 0 and the reference that
+is left of the packing's stresses dies out, for wall.settle_s or until every element is slower
+than wall.settle_rest_speed_m_s; that rest state becomes t = 0 and the reference that
 breaking is measured from (so a weak bond is not broken by the load it carried when the wall
 stood). Balls stay out of it. Returns the settled pose (what a reset goes back to).
 """
@@ -11,22 +12,26 @@ from __future__ import annotations
 import time
 
 import numpy as np
-import taichi as ti
 
 from sim.build.model import Model
 from sim.step.control import Control
 from sim.step.solver import Solver
 from sim.step.state import State, np_float, np_position
 
+# The settle ends early once every element is slower than wall.settle_rest_speed_m_s, looked at
+# every this many steps (a read-back of the velocities)
+SETTLE_CHECK_STEPS = 100
 
-def settle(model: Model, state: State, control: Control, solver: Solver, phases: dict | None = None) -> dict | None:
+
+def settle(model: Model, state: State, control: Control, solver: Solver, phases: dict | None = None) -> tuple[dict | None, int]:
     """Settle the wall in place and start it at rest; returns `state.save_pose()` of the settled
-    wall, or None when the scene has no wall or no settling (then the packing is the reference).
+    wall (None when the scene has no wall or no settling: then the packing is the reference) and
+    the steps the settle took.
     `phases` gets the seconds of the static solve ("equilibrium") and of the stepping ("settle")."""
     phases = {} if phases is None else phases
     wall, scene = model.scene.wall, model.scene
     if wall is None or wall.settle_s <= 0:
-        return None
+        return None, 0
     if model.n_bonds and len(model.anchor_elem):  # start from the static solution
         from sim.step.equilibrium import rotvec_to_quat, static_equilibrium
         t0 = time.perf_counter()
@@ -39,8 +44,13 @@ def settle(model: Model, state: State, control: Control, solver: Solver, phases:
     control.breaking_enabled[None], control.drag_per_s[None], control.sleep_enabled[None] = 0, wall.settle_drag_per_s, 0
     solver.notify_changed("positions")
     t0 = time.perf_counter()
-    solver.step(max(1, round(wall.settle_s / scene.dt)))
-    ti.sync()  # the steps are queued: time them whole
+    steps, done = max(1, round(wall.settle_s / scene.dt)), 0
+    while done < steps:
+        chunk = min(SETTLE_CHECK_STEPS, steps - done)
+        solver.step(chunk)
+        done += chunk
+        if wall.settle_rest_speed_m_s > 0 and at_rest(state, model.elem_radius, wall.settle_rest_speed_m_s):
+            break
     phases["settle"] = time.perf_counter() - t0
     state.elem_vel.fill(0.0)
     state.elem_omega.fill(0.0)
@@ -49,7 +59,16 @@ def settle(model: Model, state: State, control: Control, solver: Solver, phases:
     control.ball_launch_time.from_numpy(launch)
     state.time[None], state.step_index[None], state.steps = 0.0, 0, 0
     start_at_rest(scene, state, solver)
-    return state.save_pose()
+    return state.save_pose(), done
+
+
+def at_rest(state: State, radius_m: float, still_m_s: float) -> bool:
+    """Whether every element moves and spins (at its surface) slower than `still_m_s` (the sleep
+    test's speeds, read back; the steps queued before are finished by the read)."""
+    v, w = state.elem_vel.to_numpy(), state.elem_omega.to_numpy()
+    still2 = still_m_s * still_m_s
+    return bool((v * v).sum(axis=1).max(initial=0.0) < still2
+                and (w * w).sum(axis=1).max(initial=0.0) * radius_m * radius_m < still2)
 
 
 def start_at_rest(scene, state: State, solver: Solver):
