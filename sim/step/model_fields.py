@@ -11,7 +11,7 @@ import numpy as np
 import taichi as ti
 
 from sim.build.model import Model
-from sim.step.state import np_float, padded
+from sim.step.state import np_float, np_position, padded, position_dtype
 
 # name: (dtype, unit and meaning); filled from the scene by `Params.from_scene`
 PARAMS = {
@@ -115,7 +115,7 @@ class ModelFields:
         self.adj_side = ti.field(ti.i32, 2 * mb)
         self.adj_other = ti.field(ti.i32, 2 * mb)
         self.bond_adj_slot = ti.Vector.field(2, ti.i32, mb)
-        self.elem_anchor_point = ti.Vector.field(3, float, n)
+        self.elem_anchor_point = ti.Vector.field(3, position_dtype(), n)  # as the positions: no rounding offset
         # breaking reference (sim.step.settle): bond strain, body-frame directions and twist, and
         # the anchors' positions, of the settled wall
         self.bond_ref_strain = ti.field(float, mb)
@@ -140,7 +140,7 @@ class ModelFields:
         slot[bond, side] = np.arange(len(bond))
         # one kernel for every field (per-field from_numpy would compile one kernel each)
         self._upload((1.0 / model.elem_mass).astype(f), (1.0 / model.elem_inertia).astype(f),
-                     model.elem_pos0.astype(f), padded(pairs, mb, np.int32),
+                     model.elem_pos0.astype(np_position()), padded(pairs, mb, np.int32),
                      padded(attach[:, 0], mb, f), padded(attach[:, 1], mb, f), padded(model.bond_rest_length, mb, f),
                      offset.astype(np.int32), padded(bond, 2 * mb, np.int32), padded(side, 2 * mb, np.int32),
                      padded(other, 2 * mb, np.int32), padded(slot, mb, np.int32))
@@ -154,7 +154,7 @@ class ModelFields:
             self.elem_inv_mass[i] = inv_mass[i]
             self.elem_inv_inertia[i] = inv_inertia[i]
             self.elem_anchor_point[i] = ti.Vector([pos0[i, 0], pos0[i, 1], pos0[i, 2]])
-            self.elem_anchor_ref[i] = self.elem_anchor_point[i]
+            self.elem_anchor_ref[i] = ti.cast(self.elem_anchor_point[i], float)
         for i in range(self.n_elements + 1):
             self.adj_offset[i] = offset[i]
         for m in range(self.bond_capacity):
