@@ -12,6 +12,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import taichi as ti
 
 from sim.build.model import Model
 from sim.step.control import Control
@@ -51,6 +52,7 @@ def settle(model: Model, state: State, control: Control, solver: Solver, phases:
         done += chunk
         if wall.settle_rest_speed_m_s > 0 and at_rest(state, model.elem_radius, wall.settle_rest_speed_m_s):
             break
+    ti.sync()  # steps may still be queued (no rest test, or a GPU): time them whole
     phases["settle"] = time.perf_counter() - t0
     state.elem_vel.fill(0.0)
     state.elem_omega.fill(0.0)
