@@ -55,10 +55,6 @@ def vulkan_probe(attempts: int = 3) -> tuple[bool, str]:
     return False, reason
 
 
-def vulkan_available() -> bool:
-    return vulkan_probe()[0]
-
-
 _VULKAN = None
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import vulkan_available
+from tests.conftest import vulkan_probe
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "tests" / "scenes" / "tiny_wall.toml"
@@ -53,8 +53,9 @@ print(json.dumps({"tasks": dict(tasks), "steps_per_frame": sim.scene.steps_per_f
 
 @pytest.fixture(scope="module")
 def counted():
-    if not vulkan_available():
-        pytest.fail("Taichi's Vulkan backend is not available (install mesa-vulkan-drivers libvulkan1)")
+    available, reason = vulkan_probe()
+    if not available:
+        pytest.fail(f"Taichi's Vulkan backend is not available (install mesa-vulkan-drivers libvulkan1); the probe said: {reason}")
     proc = subprocess.run([sys.executable, "-c", COUNT, str(TINY)], cwd=ROOT, capture_output=True, text=True,
                           timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]

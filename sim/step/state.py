@@ -28,7 +28,7 @@ def position_dtype():
     In f32 a position is rounded to 2.4e-7 m at 2-4 m from the origin and 4.8e-7 m at 4-8 m; a
     drift of h v below that is lost or rounded up, and the stiff bonds and contacts turned those
     jumps into a jitter that kept every wall taller than ~4 m from ever falling asleep
-    (BENCHMARKS.md, "Float32 positions"). The kernels subtract positions in f64 and round the
+    (BENCHMARKS.md, "Positions in f64 on the CPU"). The kernels subtract positions in f64 and round the
     difference; everything else stays in the default float. GPUs keep f32 (f64 is slow or absent
     there)."""
     cpu = ti.lang.impl.current_cfg().arch in (ti.x64, ti.arm64)
