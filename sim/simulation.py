@@ -20,6 +20,7 @@ import numpy as np
 
 from sim.build.bonds import CRITERIA
 from sim.build.model import Model, ball_mass_inertia, build_model, shot_arrays
+from sim.build.pages import small_pages
 from sim.fracture.strengths import FractureControl, Grouping
 from sim.measure.fragments import fragment_ids, fragment_table
 from sim.measure.metrics import fragment_statistics, shape_iou, shape_statistics, standing_fragment_iou
@@ -43,6 +44,7 @@ class SimulationDiverged(RuntimeError):
 
 
 class Simulation:
+    @small_pages()  # the start's host arrays (regrouping, energies: ~2 s of page compaction at 10^5)
     def __init__(self, model: Model, arch: str | None = None, precision: str | None = None):
         from sim.step.runtime import init_taichi
         from sim.step.settle import settle

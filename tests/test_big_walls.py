@@ -85,7 +85,7 @@ def test_block_stiffness_equals_the_bonds_energy_hessian():
 def test_multigrid_equilibrium_balances_the_weight():
     model = small_model()
     g = np.array([0.0, -9.81, 0.0])
-    u, theta = static_equilibrium(model, g)
+    u, theta = static_equilibrium(model, g, with_contacts=False)
     q = np.concatenate([u, theta], axis=1).ravel()
     load = np.zeros((model.n_elements, 6))
     load[:, :3] = model.elem_mass[:, None] * g
@@ -95,6 +95,69 @@ def test_multigrid_equilibrium_balances_the_weight():
     anchor_force = model.scene.material.bond_stiffness_n_m * u[model.anchor_elem].sum(axis=0)
     assert anchor_force == pytest.approx(model.elem_mass.sum() * g, rel=1e-6, abs=1e-6)
     assert u[:, 1].min() < 0  # it sags
+
+
+def test_contacts_and_the_floor_join_the_equilibrium_where_they_press(monkeypatch):
+    """With contacts, the bonds' forces K q balance the weights and every pressed contact's and
+    floor contact's spring force, k x its overlap (computed here from the geometry, not from the
+    springs' matrix): the active set has settled, every other candidate is apart, and the anchors
+    and the floor together carry the whole weight (the pairs' forces cancel)."""
+    import sim.step.equilibrium as equilibrium
+    from sim.step.equilibrium_contacts import ContactSprings
+    monkeypatch.setattr(equilibrium, "ACTIVE_SET_CHANGED", 0.0)  # rounds until nothing changes
+    model = small_model()
+    n, g = model.n_elements, np.array([0.0, -9.81, 0.0])
+    rounds = []
+    u, theta = static_equilibrium(model, g, log=lambda *args: rounds.append(args))
+    assert rounds[-1][3] == 0
+    springs = ContactSprings(model, bonded_stiffness(model), np.ones(6 * n))  # its candidates
+    a, b = springs.pairs.T
+    overlap = -(springs.gap0 + np.einsum("mi,mi->m", springs.axis, u[b] - u[a]))
+    floor_dip = -(springs.floor_gap0 + u[springs.floor_elem, 1])
+    assert (overlap > 0).sum() > 0.05 * n and (floor_dip > 0).sum() > 0  # the sag presses them
+    k_c, k_f = model.scene.material.contact_stiffness_n_m, model.scene.floor.stiffness_n_m
+    push = k_c * np.clip(overlap, 0.0, None)[:, None] * springs.axis  # on b, away from a
+    contact = np.zeros((n, 6))
+    for k in range(3):
+        contact[:, k] = np.bincount(b, push[:, k], minlength=n) - np.bincount(a, push[:, k], minlength=n)
+    contact[springs.floor_elem, 1] += k_f * np.clip(floor_dip, 0.0, None)
+    weight = np.zeros((n, 6))
+    weight[:, :3] = model.elem_mass[:, None] * g
+    q = np.concatenate([u, theta], axis=1).ravel()
+    residual = bonded_stiffness(model) @ q - weight.ravel() - contact.ravel()
+    assert np.linalg.norm(residual) <= 1e-5 * np.linalg.norm(weight)
+    support = -model.scene.material.bond_stiffness_n_m * u[model.anchor_elem].sum(axis=0) + contact[:, :3].sum(axis=0)
+    assert support == pytest.approx(-model.elem_mass.sum() * g, rel=1e-5, abs=1e-6)
+    # without contacts the anchors alone carry it, and the floor band sinks further
+    u_bonds, _ = static_equilibrium(model, g, with_contacts=False)
+    assert u_bonds[springs.floor_elem, 1].min() < u[springs.floor_elem, 1].min()
+
+
+def test_a_wall_starts_nearly_at_rest_from_the_equilibrium_with_contacts():
+    """Stepped from the static solution, a wall moves ~10x slower with the contacts in the solve
+    than with the bonds alone: their load is no longer left to the dynamic settle."""
+    import dataclasses
+    from sim.simulation import Simulation
+    from sim.step.state import np_float, np_position
+    from sim.step.equilibrium import rotvec_to_quat
+    scene = Scene(wall=WallSpec(size_m=(0.6, 0.6, 0.08), elements=720, settle_s=0.0), sim=SimSpec(dt_s=2e-5))
+    model = build_model(scene, with_cells=False)
+    model.stable_dt_estimate()
+    speeds = {}
+    with Simulation(model, arch="cpu") as sim:
+        for contacts in (True, False):
+            model._stiffness = None
+            u, theta = static_equilibrium(model, scene.sim.gravity_m_s2, with_contacts=contacts)
+            sim.state.elem_pos.from_numpy((model.elem_pos0 + u).astype(np_position()))
+            sim.state.elem_quat.from_numpy(rotvec_to_quat(theta).astype(np_float()))
+            sim.state.elem_vel.fill(0.0)
+            sim.state.elem_omega.fill(0.0)
+            sim.control.breaking_enabled[None], sim.control.sleep_enabled[None] = 0, 0
+            sim.solver.notify_changed("positions")
+            sim.solver.step(50)
+            speeds[contacts] = np.linalg.norm(sim.state.elem_vel.to_numpy(), axis=1)
+    assert np.median(speeds[True]) < 0.1 * np.median(speeds[False])
+    assert speeds[True].max() < 0.2 * speeds[False].max()
 
 
 def test_the_stiffness_is_assembled_once_for_the_bound_and_the_equilibrium(monkeypatch):

@@ -40,12 +40,17 @@ def bond_angles_np(pos, quat, pairs, attach):
         return np.arctan2(np.linalg.norm(np.cross(u, v), axis=-1), np.sum(u * v, axis=-1))
 
     bend = np.maximum(angle(attach[:, 0], da), angle(attach[:, 1], db))
-    q_rel = quat_mul_np(quat_conj_np(quat[a]), quat[b])
+    return bend, bond_twist_np(quat, pairs, attach)
+
+
+def bond_twist_np(quat, pairs, attach):
+    """Signed twist angles of bonds about their rest axes (the kernel's definition), in float64."""
+    q_rel = quat_mul_np(quat_conj_np(quat[pairs[:, 0]]), quat[pairs[:, 1]])
     axis = attach[:, 0] / np.linalg.norm(attach[:, 0], axis=1, keepdims=True)
     w, s = q_rel[:, 0], np.sum(q_rel[:, 1:] * axis, axis=1)
     flip = w < 0
     w, s = np.where(flip, -w, w), np.where(flip, -s, s)
-    return bend, 2.0 * np.arctan2(s, w)
+    return 2.0 * np.arctan2(s, w)
 
 
 def energies(model, snap: dict) -> dict:
@@ -71,7 +76,7 @@ def energies(model, snap: dict) -> dict:
         pairs, att = model.bond_pairs[intact], model.bond_attach[intact]
         gap = (pos[pairs[:, 1]] + quat_rotate_np(quat[pairs[:, 1]], att[:, 1])) - \
               (pos[pairs[:, 0]] + quat_rotate_np(quat[pairs[:, 0]], att[:, 0]))
-        _, twist = bond_angles_np(pos, quat, pairs, att)
+        twist = bond_twist_np(quat, pairs, att)
         bond = 0.5 * mat.bond_stiffness_n_m * np.sum(gap ** 2) + 0.5 * mat.bond_twist_stiffness_n_m_rad * np.sum(twist ** 2)
     anchored = snap["elem_anchored"]
     bond += 0.5 * mat.bond_stiffness_n_m * np.sum((pos[anchored] - model.elem_pos0[anchored]) ** 2)

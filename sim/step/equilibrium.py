@@ -1,11 +1,11 @@
-"""Static equilibrium of a wall under its own weight, by one sparse linear solve.
+"""Static equilibrium of a wall under its own weight, by sparse linear solves.
 
 The wall is built unloaded (bonds at rest length) and would sag and sway for a long while before
 settling; a dynamic settle alone leaves a residual sway that breaks the weakest bonds (p ~ 0.001).
 Linearising every force about the packing gives K q = f with q = (u, theta) per element: K is the
-bonds', twists' and anchors' stiffness (sim/build/stiffness.py), f the elements' weights. Contacts
-are absent (no overlaps in the packing); the floor, which the anchored bottom band rests on, is
-left to the short dynamic settle that follows. K is symmetric positive definite.
+bonds', twists' and anchors' stiffness (sim/build/stiffness.py), f the elements' weights. The
+contacts the sag presses together and the floor under the bottom band join it as compression-only
+springs (sim/step/equilibrium_contacts.py). K is symmetric positive definite.
 """
 from __future__ import annotations
 
@@ -67,33 +67,102 @@ def scaled_system(model, gravity):
     return scaled, scale, load.ravel() * scale, rigid_modes(model) / scale[:, None]
 
 
+# the coarse level is symmetric positive definite: factorised in SuperLU's symmetric mode (no
+# pivoting, minimum degree on A + A^T), 10^5 wall: 0.82 s and 16 ms a solve against 1.35 s and
+# 25 ms with the default column ordering (10.3e6 against 18.5e6 factor entries)
+COARSE_LU = dict(permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+
+
 def coarse_options(n_elements: int) -> dict:
     """The coarse level: at most COARSE_FRACTION of the elements as aggregates, solved directly."""
-    return dict(max_coarse=int(np.clip(COARSE_FRACTION * n_elements, COARSE_MIN, COARSE_MAX)), coarse_solver="splu")
+    return dict(max_coarse=int(np.clip(COARSE_FRACTION * n_elements, COARSE_MIN, COARSE_MAX)),
+                coarse_solver=("splu", COARSE_LU))
 
 
 # CG's relative residual on the scaled system: on the 10^5 wall 1e-6 takes 25 iterations against 39
 # for 1e-10, and its displacements differ from 1e-10's by at most 1.4e-10 m (of 5 mm): 3000x below
 # an f32 position's rounding there (4.8e-7 m at 7 m), and the settle that follows takes over
 EQUILIBRIUM_RTOL = 1e-6
+# the first solve (bonds only) only says which contacts press: a rough solution does
+PREDICT_RTOL = 0.3
+# the active set is settled once at most this fraction of its springs change in a round, or after
+# this many rounds; the rest is left to the dynamic settle. On the 10^5 wall the first round with
+# contacts changes 4 % of them (1454 of 34327) and the next 10: the settle then ends after 300
+# steps either way
+ACTIVE_SET_CHANGED, ACTIVE_SET_ROUNDS = 0.05, 4
+
+
+def v_cycle(hierarchy):
+    """pyamg's V-cycle as a preconditioner, without `aspreconditioner`'s wrapper: that calls
+    `solve`, which takes two residual norms per cycle (two more products with K: a quarter of each
+    CG iteration on the 10^5 wall)."""
+    from scipy.sparse.linalg import LinearOperator
+    levels = hierarchy.levels
+
+    def cycle(level, b):
+        if level == len(levels) - 1:
+            return hierarchy.coarse_solver(levels[level].A, b)
+        lv = levels[level]
+        x = np.zeros_like(b)
+        lv.presmoother(lv.A, x, b)
+        x += lv.P @ cycle(level + 1, lv.R @ (b - lv.A @ x))
+        lv.postsmoother(lv.A, x, b)
+        return x
+
+    return LinearOperator(levels[0].A.shape, matvec=lambda b: cycle(0, np.ravel(b)), dtype=levels[0].A.dtype)
+
+
+def _hierarchy(scaled, modes, n_elements):
+    """A multigrid hierarchy of the scaled system as it is now. pyamg caches the block diagonal's
+    inverse on the matrix object it is given: a fresh object over the same arrays, so a later
+    hierarchy sees a changed K."""
+    import pyamg
+    from scipy.sparse import bsr_matrix
+    matrix = bsr_matrix((scaled.data, scaled.indices, scaled.indptr), shape=scaled.shape, copy=False)
+    return pyamg.smoothed_aggregation_solver(matrix, B=modes, **coarse_options(n_elements), **AMG_OPTIONS)
+
+
+def _solve(scaled, hierarchy, rhs, start, rtol):
+    """CG on the scaled system from `start`, preconditioned by the hierarchy's V-cycle."""
+    import pyamg
+    residuals = []
+    q, _ = pyamg.krylov.cg(scaled, rhs, x0=start, tol=rtol, maxiter=2000, M=v_cycle(hierarchy), residuals=residuals)
+    if residuals[-1] > 10.0 * rtol * np.linalg.norm(rhs):
+        raise RuntimeError(f"static equilibrium: multigrid CG did not converge (residual {residuals[-1] / np.linalg.norm(rhs):.2g})")
+    return q, len(residuals) - 1
 
 
 @small_pages()
-def static_equilibrium(model, gravity, rtol: float = EQUILIBRIUM_RTOL):
+def static_equilibrium(model, gravity, rtol: float = EQUILIBRIUM_RTOL, with_contacts: bool = True, log=None):
     """Displacements u (N, 3) and small rotation vectors theta (N, 3) of the loaded wall.
 
     K q = f by conjugate gradients preconditioned with aggregation multigrid (pyamg) on the
     symmetrically scaled system (rotations and translations differ by r^2 in stiffness): 10^5
-    elements in ~14 s where Jacobi-preconditioned CG took ~7 min."""
-    import pyamg
+    elements in ~14 s where Jacobi-preconditioned CG took ~7 min. With contacts, the pressed
+    contacts and floor springs join K (sim/step/equilibrium_contacts.py) and it is solved again
+    from the last solution until they stop changing. `log(round, iterations, springs, changed)`
+    hears of each solve."""
+    from sim.step.equilibrium_contacts import ContactSprings
+    n = model.n_elements
     scaled, scale, rhs, modes = scaled_system(model, gravity)
+    springs = ContactSprings(model, scaled, scale) if with_contacts else None
+    q = None
     with one_blas_thread():
-        solver = pyamg.smoothed_aggregation_solver(scaled, B=modes, **coarse_options(model.n_elements), **AMG_OPTIONS)
-        residuals = []
-        q = solver.solve(rhs, tol=rtol, accel="cg", maxiter=2000, residuals=residuals)
-    if residuals[-1] > rtol * residuals[0] * 10.0:
-        raise RuntimeError(f"static equilibrium: multigrid CG did not converge (residual {residuals[-1] / residuals[0]:.2g})")
-    q = (q * scale).reshape(model.n_elements, 6)
+        for round_ in range(ACTIVE_SET_ROUNDS + 1):
+            # a new hierarchy each round: the last one, with the springs changed under it, took
+            # 33 iterations where a fresh one took 12 (10^5 wall, 4 % of the springs changed)
+            hierarchy = _hierarchy(scaled, modes, n)
+            load = rhs if springs is None else rhs + springs.load()
+            tol = PREDICT_RTOL if springs is not None and round_ == 0 else rtol
+            q, iterations = _solve(scaled, hierarchy, load, q, tol)
+            if springs is None:
+                break
+            changed = springs.update(scaled, *springs.pressed((q * scale).reshape(n, 6)[:, :3]))
+            if log is not None:
+                log(round_, iterations, springs.count, changed)
+            if round_ and changed <= ACTIVE_SET_CHANGED * springs.count:
+                break
+    q = (q * scale).reshape(n, 6)
     return q[:, :3], q[:, 3:]
 
 
