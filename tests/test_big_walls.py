@@ -85,7 +85,7 @@ def test_block_stiffness_equals_the_bonds_energy_hessian():
 def test_multigrid_equilibrium_balances_the_weight():
     model = small_model()
     g = np.array([0.0, -9.81, 0.0])
-    u, theta = static_equilibrium(model, g, with_contacts=False)
+    u, theta = static_equilibrium(model, g, rtol=1e-7, with_contacts=False)
     q = np.concatenate([u, theta], axis=1).ravel()
     load = np.zeros((model.n_elements, 6))
     load[:, :3] = model.elem_mass[:, None] * g
@@ -108,7 +108,7 @@ def test_contacts_and_the_floor_join_the_equilibrium_where_they_press(monkeypatc
     model = small_model()
     n, g = model.n_elements, np.array([0.0, -9.81, 0.0])
     rounds = []
-    u, theta = static_equilibrium(model, g, log=lambda *args: rounds.append(args))
+    u, theta = static_equilibrium(model, g, rtol=1e-7, log=lambda *args: rounds.append(args))
     assert rounds[-1][3] == 0
     springs = ContactSprings(model, bonded_stiffness(model), np.ones(6 * n))  # its candidates
     a, b = springs.pairs.T
@@ -212,3 +212,40 @@ def test_trajectory_streams_to_disk_and_reads_back_stacked(tmp_path):
         assert np.array_equal(data["time_s"], np.array([f["time_s"] for f in frames], dtype=np.float32))
         assert np.array_equal(data["ball_active"], np.stack([f["ball_active"] for f in frames]))
         assert data["bond_pairs"].shape == model.bond_pairs.shape
+
+
+def test_the_newton_step_on_the_engines_forces_cancels_most_of_what_the_linear_solve_leaves():
+    """The static solve is linear in the rotations and stops at a loose residual; one Newton step
+    on the kernel's own forces (sim/step/settle.py, start_from_equilibrium) leaves a fraction of
+    the force that the linear solution leaves."""
+    from sim.simulation import Simulation
+    from sim.step.equilibrium import StaticSolve, rotvec_to_quat
+    from sim.step.settle import start_from_equilibrium
+    from sim.step.state import np_float, np_position
+    scene = Scene(wall=WallSpec(size_m=(1.0, 1.6, 0.08), elements=3200, settle_s=0.0), sim=SimSpec(dt_s=2e-5))
+    model = build_model(scene, with_cells=False)
+    model.stable_dt_estimate()
+    with Simulation(model, arch="cpu") as sim:
+        state, solver = sim.state, sim.solver
+        sim.control.breaking_enabled[None], sim.control.sleep_enabled[None] = 0, 0
+
+        def residual():  # the forces on the pose as it is (one step from rest measures them)
+            solver.step(1)
+            force = np.linalg.norm(state.elem_force.to_numpy(), axis=1)
+            torque = np.linalg.norm(state.elem_torque.to_numpy(), axis=1) / model.elem_radius
+            return np.quantile(force, 0.99), np.quantile(torque, 0.99)
+
+        linear = StaticSolve(model, scene.sim.gravity_m_s2)
+        state.elem_pos.from_numpy((model.elem_pos0 + linear.u).astype(np_position()))
+        state.elem_quat.from_numpy(rotvec_to_quat(linear.theta).astype(np_float()))
+        state.elem_vel.fill(0.0)
+        state.elem_omega.fill(0.0)
+        solver.notify_changed("positions")
+        before = residual()
+        model._stiffness = None
+        start_from_equilibrium(model, state, solver)
+        solver.notify_changed("positions")
+        after = residual()
+    # 1.6 m wall: the force's 99th percentile 0.20 -> 0.033 N (an element weighs 0.94 N); the
+    # torques (0.034 N x r) are small rotations' f32 rounding here, which no step removes
+    assert after[0] < 0.3 * before[0] and after[1] < 1.2 * before[1]

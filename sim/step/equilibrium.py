@@ -82,7 +82,7 @@ def coarse_options(n_elements: int) -> dict:
 # CG's relative residual on the scaled system: on the 10^5 wall 1e-6 takes 25 iterations against 39
 # for 1e-10, and its displacements differ from 1e-10's by at most 1.4e-10 m (of 5 mm): 3000x below
 # an f32 position's rounding there (4.8e-7 m at 7 m), and the settle that follows takes over
-EQUILIBRIUM_RTOL = 1e-6
+EQUILIBRIUM_RTOL = 1e-3
 # the first solve (bonds only) only says which contacts press: a rough solution does
 PREDICT_RTOL = 0.3
 # the active set is settled once at most this fraction of its springs change in a round, or after
@@ -132,9 +132,14 @@ def _solve(scaled, hierarchy, rhs, start, rtol):
     return q, len(residuals) - 1
 
 
-@small_pages()
-def static_equilibrium(model, gravity, rtol: float = EQUILIBRIUM_RTOL, with_contacts: bool = True, log=None):
-    """Displacements u (N, 3) and small rotation vectors theta (N, 3) of the loaded wall.
+# the Newton step on the engine's own forces (StaticSolve.correction) solves to this relative
+# residual: the linear model it corrects is itself only first-order in the rotations
+CORRECTION_RTOL = 0.1
+
+
+class StaticSolve:
+    """The loaded wall's static solution (`u`, `theta`: displacements and small rotation vectors,
+    (N, 3) each), and the system it came from, kept for a correction.
 
     K q = f by conjugate gradients preconditioned with aggregation multigrid (pyamg) on the
     symmetrically scaled system (rotations and translations differ by r^2 in stiffness): 10^5
@@ -142,31 +147,54 @@ def static_equilibrium(model, gravity, rtol: float = EQUILIBRIUM_RTOL, with_cont
     contacts and floor springs join K (sim/step/equilibrium_contacts.py) and it is solved again
     from the last solution until they stop changing. `log(round, iterations, springs, changed)`
     hears of each solve."""
-    from sim.step.equilibrium_contacts import ContactSprings
-    n = model.n_elements
-    scaled, scale, rhs, modes = scaled_system(model, gravity)
-    springs = ContactSprings(model, scaled, scale) if with_contacts else None
-    q = None
-    with one_blas_thread():
-        for round_ in range(ACTIVE_SET_ROUNDS + 1):
-            # a new hierarchy each round: the last one, with the springs changed under it, took
-            # 33 iterations where a fresh one took 12 (10^5 wall, 4 % of the springs changed)
-            hierarchy = _hierarchy(scaled, modes, n)
-            load = rhs if springs is None else rhs + springs.load()
-            tol = PREDICT_RTOL if springs is not None and round_ == 0 else rtol
-            q, iterations = _solve(scaled, hierarchy, load, q, tol)
-            if springs is None:
-                break
-            changed = springs.update(scaled, *springs.pressed((q * scale).reshape(n, 6)[:, :3]))
-            if log is not None:
-                log(round_, iterations, springs.count, changed)
-            if round_ and changed <= ACTIVE_SET_CHANGED * springs.count:
-                break
-    q = (q * scale).reshape(n, 6)
-    return q[:, :3], q[:, 3:]
+
+    @small_pages()
+    def __init__(self, model, gravity, rtol: float = EQUILIBRIUM_RTOL, with_contacts: bool = True, log=None):
+        from sim.step.equilibrium_contacts import ContactSprings
+        n = self.n_elements = model.n_elements
+        scaled, scale, rhs, modes = scaled_system(model, gravity)
+        springs = ContactSprings(model, scaled, scale) if with_contacts else None
+        q = None
+        with one_blas_thread():
+            for round_ in range(ACTIVE_SET_ROUNDS + 1):
+                # a new hierarchy each round: the last one, with the springs changed under it, took
+                # 33 iterations where a fresh one took 12 (10^5 wall, 4 % of the springs changed)
+                hierarchy = _hierarchy(scaled, modes, n)
+                load = rhs if springs is None else rhs + springs.load()
+                tol = PREDICT_RTOL if springs is not None and round_ == 0 else rtol
+                q, iterations = _solve(scaled, hierarchy, load, q, tol)
+                if springs is None:
+                    break
+                pressed = springs.pressed((q * scale).reshape(n, 6)[:, :3])
+                changed = springs.changes(*pressed)
+                if log is not None:
+                    log(round_, iterations, springs.count, changed)
+                if round_ and changed <= ACTIVE_SET_CHANGED * springs.count:
+                    break  # K stays the one solved, which the hierarchy and a correction need
+                springs.update(scaled, *pressed)
+        self._scaled, self._scale, self._hierarchy = scaled, scale, hierarchy
+        q = (q * scale).reshape(n, 6)
+        self.u, self.theta = q[:, :3], q[:, 3:]
+
+    @small_pages()
+    def correction(self, force, torque, rtol: float = CORRECTION_RTOL):
+        """(du, dtheta) that cancel a residual `force` and `torque` (N, 3) on the elements to first
+        order: one Newton step, K dq = residual, on the last system and hierarchy."""
+        residual = np.concatenate([force, torque], axis=1).ravel() * self._scale
+        with one_blas_thread():
+            x, _ = _solve(self._scaled, self._hierarchy, residual, None, rtol)
+        dq = (x * self._scale).reshape(self.n_elements, 6)
+        return dq[:, :3], dq[:, 3:]
+
+
+def static_equilibrium(model, gravity, rtol: float = EQUILIBRIUM_RTOL, with_contacts: bool = True, log=None):
+    """Displacements u (N, 3) and small rotation vectors theta (N, 3) of the loaded wall (StaticSolve)."""
+    solve = StaticSolve(model, gravity, rtol, with_contacts, log)
+    return solve.u, solve.theta
 
 
 def rotvec_to_quat(theta):
+    """(N, 4) unit quaternions (w, x, y, z) of rotation vectors theta (N, 3)."""
     angle = np.linalg.norm(theta, axis=1, keepdims=True)
     half = 0.5 * angle
     safe = np.where(angle > 0, angle, 1.0)

@@ -74,6 +74,10 @@ class ContactSprings:
         closing = np.einsum("mi,mi->m", self.axis, u[b] - u[a])
         return self.gap0 + closing < 0.0, self.floor_gap0 + u[self.floor_elem, 1] < 0.0
 
+    def changes(self, pair_on, floor_on) -> int:
+        """How many springs would change to make exactly these active."""
+        return int((pair_on != self.pair_on).sum() + (floor_on != self.floor_on).sum())
+
     def update(self, matrix, pair_on, floor_on) -> int:
         """Make exactly these springs active in `matrix` (in place); returns how many changed."""
         for mask, sign in ((pair_on & ~self.pair_on, 1.0), (self.pair_on & ~pair_on, -1.0)):
@@ -81,7 +85,7 @@ class ContactSprings:
         for mask, sign in ((floor_on & ~self.floor_on, 1.0), (self.floor_on & ~floor_on, -1.0)):
             e = self.floor_elem[mask]
             matrix.data[self.at_diag[e], 1, 1] += sign * self.k_floor * self.scale[e, 1] ** 2
-        changed = int((pair_on != self.pair_on).sum() + (floor_on != self.floor_on).sum())
+        changed = self.changes(pair_on, floor_on)
         self.pair_on, self.floor_on = pair_on.copy(), floor_on.copy()
         return changed
 

@@ -33,21 +33,19 @@ def settle(model: Model, state: State, control: Control, solver: Solver, phases:
     wall, scene = model.scene.wall, model.scene
     if wall is None or wall.settle_s <= 0:
         return None, 0
-    if model.n_bonds and len(model.anchor_elem):  # start from the static solution
-        from sim.step.equilibrium import rotvec_to_quat, static_equilibrium
-        t0 = time.perf_counter()
-        u, theta = static_equilibrium(model, scene.sim.gravity_m_s2)
-        phases["equilibrium"] = time.perf_counter() - t0
-        state.elem_pos.from_numpy((model.elem_pos0 + u).astype(np_position()))
-        state.elem_quat.from_numpy(rotvec_to_quat(theta).astype(np_float()))
     launch = control.ball_launch_time.to_numpy()
     control.ball_launch_time.fill(np.inf)  # no ball flies while the wall settles
     control.breaking_enabled[None], control.drag_per_s[None], control.sleep_enabled[None] = 0, wall.settle_drag_per_s, 0
+    first = 0
+    if model.n_bonds and len(model.anchor_elem):  # start from the static solution
+        t0 = time.perf_counter()
+        first = start_from_equilibrium(model, state, solver)
+        phases["equilibrium"] = time.perf_counter() - t0
     solver.notify_changed("positions")
     t0 = time.perf_counter()
-    steps, done = max(1, round(wall.settle_s / scene.dt)), 0
+    steps, done = max(1, round(wall.settle_s / scene.dt)), first
     while done < steps:
-        chunk = min(SETTLE_CHECK_STEPS, steps - done)
+        chunk = min(SETTLE_CHECK_STEPS - done % SETTLE_CHECK_STEPS, steps - done)  # looks on multiples
         solver.step(chunk)
         done += chunk
         if wall.settle_rest_speed_m_s > 0 and at_rest(state, model.elem_radius, wall.settle_rest_speed_m_s):
@@ -62,6 +60,29 @@ def settle(model: Model, state: State, control: Control, solver: Solver, phases:
     state.time[None], state.step_index[None], state.steps = 0.0, 0, 0
     start_at_rest(scene, state, solver)
     return state.save_pose(), done
+
+
+def start_from_equilibrium(model: Model, state: State, solver: Solver) -> int:
+    """Put the wall in its static equilibrium (sim/step/equilibrium.py), then take one Newton step
+    on the engine's own forces: the linear solve leaves what is second order in the rotations
+    (up to 3e-3 rad on the 10^5 wall: torques of 0.15 N x r on one element in a hundred, which
+    rang on for hundreds of settle steps). Returns the steps taken (the one that measured them)."""
+    from sim.step.equilibrium import StaticSolve, rotvec_to_quat
+    solve = StaticSolve(model, model.scene.sim.gravity_m_s2)
+
+    def put(u, theta):
+        state.elem_pos.from_numpy((model.elem_pos0 + u).astype(np_position()))
+        state.elem_quat.from_numpy(rotvec_to_quat(theta).astype(np_float()))
+        solver.notify_changed("positions")
+
+    put(solve.u, solve.theta)
+    solver.step(1)  # from rest, one step measures the pose's forces (it moves ~dt^2 a / 2: 1e-9 m)
+    du, dtheta = solve.correction(state.elem_force.to_numpy().astype(np.float64),
+                                  state.elem_torque.to_numpy().astype(np.float64))
+    put(solve.u + du, solve.theta + dtheta)  # the rotations' composition differs by ~theta dtheta / 2
+    state.elem_vel.fill(0.0)
+    state.elem_omega.fill(0.0)
+    return 1
 
 
 def at_rest(state: State, radius_m: float, still_m_s: float) -> bool:
