@@ -5,7 +5,9 @@ settling; a dynamic settle alone leaves a residual sway that breaks the weakest 
 Linearising every force about the packing gives K q = f with q = (u, theta) per element: K is the
 bonds', twists' and anchors' stiffness (sim/build/stiffness.py), f the elements' weights. The
 contacts the sag presses together and the floor under the bottom band join it as compression-only
-springs (sim/step/equilibrium_contacts.py). K is symmetric positive definite.
+springs (sim/step/equilibrium_contacts.py). K is symmetric positive definite. What the
+linearisation leaves (second order in the rotations) the settle removes with one Newton step on the
+engine's own forces (`StaticSolve.correction`, sim/step/settle.py).
 """
 from __future__ import annotations
 
@@ -79,11 +81,14 @@ def coarse_options(n_elements: int) -> dict:
                 coarse_solver=("splu", COARSE_LU))
 
 
-# CG's relative residual on the scaled system: on the 10^5 wall 1e-6 takes 25 iterations against 39
-# for 1e-10, and its displacements differ from 1e-10's by at most 1.4e-10 m (of 5 mm): 3000x below
-# an f32 position's rounding there (4.8e-7 m at 7 m), and the settle that follows takes over
+# CG's relative residual on the scaled system. The linear model is itself only first order in the
+# rotations (up to 3e-3 rad on the 10^5 wall), so the settle follows it with a Newton step on the
+# engine's own forces (`correction`), and a tighter solve buys nothing: from 1e-3 (9 iterations on
+# the 10^5 wall) or 1e-6 (19) the wall moves equally fast after the correction (2.6e-4 m/s at the
+# most, 20 steps on). Tests that compare against the linear model itself pass a tighter rtol.
 EQUILIBRIUM_RTOL = 1e-3
-# the first solve (bonds only) only says which contacts press: a rough solution does
+# the first solve (bonds only) only says which contacts press: at 0.3 (7 iterations), 1e-2 (12) and
+# 1e-3 (15) the next round changes the same 4 % of them
 PREDICT_RTOL = 0.3
 # the active set is settled once at most this fraction of its springs change in a round, or after
 # this many rounds; the rest is left to the dynamic settle. On the 10^5 wall the first round with
@@ -133,7 +138,7 @@ def _solve(scaled, hierarchy, rhs, start, rtol):
 
 
 # the Newton step on the engine's own forces (StaticSolve.correction) solves to this relative
-# residual: the linear model it corrects is itself only first-order in the rotations
+# residual: 0.1 and 1e-2 leave the 10^5 wall equally still (f32 rounding is what is left)
 CORRECTION_RTOL = 0.1
 
 
