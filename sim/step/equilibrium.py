@@ -127,12 +127,13 @@ def _hierarchy(scaled, modes, n_elements):
     return pyamg.smoothed_aggregation_solver(matrix, B=modes, **coarse_options(n_elements), **AMG_OPTIONS)
 
 
-def _solve(scaled, hierarchy, rhs, start, rtol):
-    """CG on the scaled system from `start`, preconditioned by the hierarchy's V-cycle."""
+def _solve(scaled, hierarchy, rhs, start, rtol, maxiter: int = 2000, strict: bool = True):
+    """CG on the scaled system from `start`, preconditioned by the hierarchy's V-cycle; `strict`:
+    not reaching `rtol` is an error."""
     import pyamg
     residuals = []
-    q, _ = pyamg.krylov.cg(scaled, rhs, x0=start, tol=rtol, maxiter=2000, M=v_cycle(hierarchy), residuals=residuals)
-    if residuals[-1] > 10.0 * rtol * np.linalg.norm(rhs):
+    q, _ = pyamg.krylov.cg(scaled, rhs, x0=start, tol=rtol, maxiter=maxiter, M=v_cycle(hierarchy), residuals=residuals)
+    if strict and residuals[-1] > 10.0 * rtol * np.linalg.norm(rhs):
         raise RuntimeError(f"static equilibrium: multigrid CG did not converge (residual {residuals[-1] / np.linalg.norm(rhs):.2g})")
     return q, len(residuals) - 1
 
@@ -140,6 +141,10 @@ def _solve(scaled, hierarchy, rhs, start, rtol):
 # the Newton step on the engine's own forces (StaticSolve.correction) solves to this relative
 # residual: 0.1 and 1e-2 leave the 10^5 wall equally still (f32 rounding is what is left)
 CORRECTION_RTOL = 0.1
+# and stops after this many iterations in any case: each lowers the error's energy (CG), but the
+# forces' f32 rounding, which no step removes, can keep the residual's norm up (10^6 wall: above
+# its start after 13 iterations)
+CORRECTION_MAXITER = 10
 
 
 class StaticSolve:
@@ -174,7 +179,7 @@ class StaticSolve:
                 changed = springs.changes(*pressed)
                 if log is not None:
                     log(round_, iterations, springs.count, changed)
-                if round_ and changed <= ACTIVE_SET_CHANGED * springs.count:
+                if round_ == ACTIVE_SET_ROUNDS or (round_ and changed <= ACTIVE_SET_CHANGED * springs.count):
                     break  # K stays the one solved, which the hierarchy and a correction need
                 springs.update(scaled, *pressed)
         self._scaled, self._scale, self._hierarchy = scaled, scale, hierarchy
@@ -187,7 +192,7 @@ class StaticSolve:
         order: one Newton step, K dq = residual, on the last system and hierarchy."""
         residual = np.concatenate([force, torque], axis=1).ravel() * self._scale
         with one_blas_thread():
-            x, _ = _solve(self._scaled, self._hierarchy, residual, None, rtol)
+            x, _ = _solve(self._scaled, self._hierarchy, residual, None, rtol, CORRECTION_MAXITER, strict=False)
         dq = (x * self._scale).reshape(self.n_elements, 6)
         return dq[:, :3], dq[:, 3:]
 
