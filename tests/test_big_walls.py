@@ -136,7 +136,6 @@ def test_contacts_and_the_floor_join_the_equilibrium_where_they_press(monkeypatc
 def test_a_wall_starts_nearly_at_rest_from_the_equilibrium_with_contacts():
     """Stepped from the static solution, a wall moves ~10x slower with the contacts in the solve
     than with the bonds alone: their load is no longer left to the dynamic settle."""
-    import dataclasses
     from sim.simulation import Simulation
     from sim.step.state import np_float, np_position
     from sim.step.equilibrium import rotvec_to_quat

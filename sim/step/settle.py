@@ -1,9 +1,10 @@
 """Settling: let a wall come to rest under its own weight before t = 0.
 
-The wall starts from the static solution of its bonds and anchors under gravity
-(`sim.step.equilibrium`), then steps with breaking off, sleeping off and a velocity drag, so what
-is left of the packing's stresses dies out, for wall.settle_s or until every element is slower
-than wall.settle_rest_speed_m_s; that rest state becomes t = 0 and the reference that
+The wall starts from the static solution of its bonds, anchors and the contacts and floor it
+presses under gravity (`sim.step.equilibrium`), corrected by one Newton step on the engine's own
+forces (`start_from_equilibrium`), then steps with breaking off, sleeping off and a velocity drag,
+so what is left of the packing's stresses dies out, for wall.settle_s or until every element is
+slower than wall.settle_rest_speed_m_s; that rest state becomes t = 0 and the reference that
 breaking is measured from (so a weak bond is not broken by the load it carried when the wall
 stood). Balls stay out of it. Returns the settled pose (what a reset goes back to).
 """
