@@ -133,15 +133,24 @@ def test_contacts_and_the_floor_join_the_equilibrium_where_they_press(monkeypatc
     assert u_bonds[springs.floor_elem, 1].min() < u[springs.floor_elem, 1].min()
 
 
-def test_a_wall_starts_nearly_at_rest_from_the_equilibrium_with_contacts():
+@pytest.fixture(scope="module")
+def tall_model():
+    """A 1.6 m tall wall with no settle (the tests put it in equilibrium themselves); one size, so
+    its kernels compile once for both tests."""
+    scene = Scene(wall=WallSpec(size_m=(1.0, 1.6, 0.08), elements=3200, settle_s=0.0), sim=SimSpec(dt_s=2e-5))
+    model = build_model(scene, with_cells=False)
+    model.stable_dt_estimate()
+    return model
+
+
+def test_a_wall_starts_nearly_at_rest_from_the_equilibrium_with_contacts(tall_model):
     """Stepped from the static solution, a wall moves ~10x slower with the contacts in the solve
     than with the bonds alone: their load is no longer left to the dynamic settle."""
     from sim.simulation import Simulation
     from sim.step.state import np_float, np_position
     from sim.step.equilibrium import rotvec_to_quat
-    scene = Scene(wall=WallSpec(size_m=(0.6, 0.6, 0.08), elements=720, settle_s=0.0), sim=SimSpec(dt_s=2e-5))
-    model = build_model(scene, with_cells=False)
-    model.stable_dt_estimate()
+    model = tall_model
+    scene = model.scene
     speeds = {}
     with Simulation(model, arch="cpu") as sim:
         for contacts in (True, False):
@@ -213,7 +222,7 @@ def test_trajectory_streams_to_disk_and_reads_back_stacked(tmp_path):
         assert data["bond_pairs"].shape == model.bond_pairs.shape
 
 
-def test_the_newton_step_on_the_engines_forces_cancels_most_of_what_the_linear_solve_leaves():
+def test_the_newton_step_on_the_engines_forces_cancels_most_of_what_the_linear_solve_leaves(tall_model):
     """The static solve is linear in the rotations and stops at a loose residual; one Newton step
     on the kernel's own forces (sim/step/settle.py, start_from_equilibrium) leaves a fraction of
     the force that the linear solution leaves."""
@@ -221,9 +230,8 @@ def test_the_newton_step_on_the_engines_forces_cancels_most_of_what_the_linear_s
     from sim.step.equilibrium import StaticSolve, rotvec_to_quat
     from sim.step.settle import start_from_equilibrium
     from sim.step.state import np_float, np_position
-    scene = Scene(wall=WallSpec(size_m=(1.0, 1.6, 0.08), elements=3200, settle_s=0.0), sim=SimSpec(dt_s=2e-5))
-    model = build_model(scene, with_cells=False)
-    model.stable_dt_estimate()
+    model = tall_model
+    scene = model.scene
     with Simulation(model, arch="cpu") as sim:
         state, solver = sim.state, sim.solver
         sim.control.breaking_enabled[None], sim.control.sleep_enabled[None] = 0, 0
