@@ -92,8 +92,8 @@ EQUILIBRIUM_RTOL = 1e-3
 PREDICT_RTOL = 0.3
 # the active set is settled once at most this fraction of its springs change in a round, or after
 # this many rounds; the rest is left to the dynamic settle. On the 10^5 wall the first round with
-# contacts changes 4 % of them (1454 of 34327) and the next 10: the settle then ends after 300
-# steps either way
+# contacts changes 4 % of them (1454 of 34327) and the next 10: the settle (before the Newton step
+# was added) ended after 300 steps either way
 ACTIVE_SET_CHANGED, ACTIVE_SET_ROUNDS = 0.05, 4
 
 
@@ -153,7 +153,7 @@ class StaticSolve:
 
     K q = f by conjugate gradients preconditioned with aggregation multigrid (pyamg) on the
     symmetrically scaled system (rotations and translations differ by r^2 in stiffness): 10^5
-    elements in ~14 s where Jacobi-preconditioned CG took ~7 min. With contacts, the pressed
+    elements in ~9 s, contacts included, where Jacobi-preconditioned CG took ~7 min. The pressed
     contacts and floor springs join K (sim/step/equilibrium_contacts.py) and it is solved again
     from the last solution until they stop changing. `log(round, iterations, springs, changed)`
     hears of each solve."""

@@ -3,7 +3,7 @@
 The packing leaves neighbours about 2r apart and the bottom band just on the floor; the wall's
 sag presses many of them together. A solve of the bonds alone leaves those contact forces to the
 dynamic settle, which needed its full 0.05 s (1449 steps) to damp them on a 10^5 wall and ~1200
-steps on 10^4; with them in the solve the settle ends after a few hundred steps.
+steps on 10^4; with them in the solve (and the settle's Newton step) both are at rest after 100.
 
 Linearised about the packing, a pair a, b with centre gap g0 = |x_b - x_a| - 2r and unit axis n
 overlaps by -(g0 + n . (u_b - u_a)). While it overlaps, its spring energy k_c/2 (g0 + n . du)^2
@@ -44,7 +44,7 @@ class ContactSprings:
     def __init__(self, model, matrix, scale):
         r, x0, n = model.elem_radius, model.elem_pos0, model.n_elements
         mat, floor = model.scene.material, model.scene.floor
-        self.k_contact, self.radius = mat.contact_stiffness_n_m, r
+        self.k_contact = mat.contact_stiffness_n_m
         self.scale = scale.reshape(n, 6)
         pairs = model.bond_pairs
         d = x0[pairs[:, 1]] - x0[pairs[:, 0]]
@@ -66,6 +66,7 @@ class ContactSprings:
 
     @property
     def count(self) -> int:
+        """How many springs are active."""
         return int(self.pair_on.sum() + self.floor_on.sum())
 
     def pressed(self, u):
