@@ -256,3 +256,25 @@ def test_the_newton_step_on_the_engines_forces_cancels_most_of_what_the_linear_s
     # 1.6 m wall: the force's 99th percentile 0.20 -> 0.033 N (an element weighs 0.94 N); the
     # torques (0.034 N x r) are small rotations' f32 rounding here, which no step removes
     assert after[0] < 0.3 * before[0] and after[1] < 1.2 * before[1]
+
+
+def test_a_newton_step_that_raises_the_forces_is_not_kept(tall_model, monkeypatch):
+    """Where the correction makes the forces worse (it did on a 12 m wall), the wall starts from
+    the static solution as it was: a correction 30x too long here lands on that same pose."""
+    import sim.step.equilibrium as equilibrium
+    from sim.simulation import Simulation
+    from sim.step.settle import start_from_equilibrium
+    model = tall_model
+    poses = {}
+    real = equilibrium.StaticSolve.correction
+    with Simulation(model, arch="cpu") as sim:
+        sim.control.breaking_enabled[None], sim.control.sleep_enabled[None] = 0, 0
+        for factor in (1.0, 30.0):
+            monkeypatch.setattr(equilibrium.StaticSolve, "correction",
+                                lambda self, f, t, k=factor: tuple(k * x for x in real(self, f, t)))
+            model._stiffness = None
+            assert start_from_equilibrium(model, sim.state, sim.solver) == 2
+            poses[factor] = sim.state.elem_pos.to_numpy()
+        plain = equilibrium.StaticSolve(model, model.scene.sim.gravity_m_s2)
+    assert np.array_equal(poses[30.0], model.elem_pos0 + plain.u)      # reverted
+    assert not np.array_equal(poses[1.0], model.elem_pos0 + plain.u)   # kept

@@ -67,23 +67,35 @@ def start_from_equilibrium(model: Model, state: State, solver: Solver) -> int:
     """Put the wall in its static equilibrium (sim/step/equilibrium.py), then take one Newton step
     on the engine's own forces: the linear solve leaves what is second order in the rotations
     (up to 3e-3 rad on the 10^5 wall: torques of 0.15 N x r on one element in a hundred, which
-    rang on for hundreds of settle steps). Returns the steps taken (the one that measured them)."""
+    rang on for hundreds of settle steps). The step is kept only where it lowers the forces: on a
+    12 m wall (3 x 10^5 elements) it raised their 99th percentile from 0.59 to 15 N. Returns the
+    steps taken (the two that measured the forces)."""
     from sim.step.equilibrium import StaticSolve, rotvec_to_quat
     solve = StaticSolve(model, model.scene.sim.gravity_m_s2)
+    r = model.elem_radius
 
     def put(u, theta):
         state.elem_pos.from_numpy((model.elem_pos0 + u).astype(np_position()))
         state.elem_quat.from_numpy(rotvec_to_quat(theta).astype(np_float()))
+        state.elem_vel.fill(0.0)
+        state.elem_omega.fill(0.0)
         solver.notify_changed("positions")
 
+    def forces():  # from rest, one step measures the pose's forces (it moves ~dt^2 a / 2: 1e-9 m)
+        solver.step(1)
+        force = state.elem_force.to_numpy().astype(np.float64)
+        torque = state.elem_torque.to_numpy().astype(np.float64)
+        return force, torque, float(np.sum(force ** 2) + np.sum(torque ** 2) / (r * r))
+
     put(solve.u, solve.theta)
-    solver.step(1)  # from rest, one step measures the pose's forces (it moves ~dt^2 a / 2: 1e-9 m)
-    du, dtheta = solve.correction(state.elem_force.to_numpy().astype(np.float64),
-                                  state.elem_torque.to_numpy().astype(np.float64))
+    force, torque, before = forces()
+    du, dtheta = solve.correction(force, torque)
     put(solve.u + du, solve.theta + dtheta)  # the rotations' composition differs by ~theta dtheta / 2
+    if not forces()[2] < before:
+        put(solve.u, solve.theta)
     state.elem_vel.fill(0.0)
     state.elem_omega.fill(0.0)
-    return 1
+    return 2
 
 
 def at_rest(state: State, radius_m: float, still_m_s: float) -> bool:
