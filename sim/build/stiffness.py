@@ -27,6 +27,13 @@ def skew(r):
                      np.stack([-r[:, 1], r[:, 0], z], -1)], 1)
 
 
+def sum_per_element(index, values, n: int) -> np.ndarray:
+    """(N, ...) the sums of values (M, ...) over the rows whose index (M,) is each element's."""
+    flat = values.reshape(len(values), int(np.prod(values.shape[1:])))  # -1 fails on no rows
+    return np.stack([np.bincount(index, flat[:, k], minlength=n) for k in range(flat.shape[1])], axis=1) \
+        .reshape((n,) + values.shape[1:])
+
+
 def _diagonal_blocks(model, kb, kt, axis):
     """(N, 6, 6): each element's own block, summed over its bond ends and its anchor."""
     n, pairs, att = model.n_elements, model.bond_pairs, model.bond_attach
@@ -35,9 +42,7 @@ def _diagonal_blocks(model, kb, kt, axis):
     nn = np.concatenate([axis, axis])
 
     def total(values):  # (2M, ...) -> (N, ...) summed per element
-        flat = values.reshape(len(values), -1)
-        return np.stack([np.bincount(ends, flat[:, k], minlength=n) for k in range(flat.shape[1])], axis=1) \
-            .reshape((n,) + values.shape[1:])
+        return sum_per_element(ends, values, n)
 
     count = np.bincount(ends, minlength=n).astype(np.float64)
     s_sum = skew(total(arm))                                              # sum of S(r)

@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from sim.build.stiffness import sum_per_element
+
 # candidates: bonded pairs whose centres are closer than 2r (1 + this), elements lower than
 # r (1 + this) above the floor. The sag moves neighbours together by < 1e-4 m (10^5 wall) against
 # a slack of 3.4e-4 m
@@ -100,10 +102,9 @@ class ContactSprings:
         matrix.data[self.at_ba[which], :3, :3] -= spring * sb[:, :, None] * sa[:, None, :]
         n = len(self.scale)
         for ends, s in ((a, sa), (b, sb)):
-            own = (spring * s[:, :, None] * s[:, None, :]).reshape(len(ends), 9)
-            total = np.stack([np.bincount(ends, own[:, k], minlength=n) for k in range(9)], axis=1)
+            total = sum_per_element(ends, spring * s[:, :, None] * s[:, None, :], n)
             touched = np.unique(ends)
-            matrix.data[self.at_diag[touched], :3, :3] += total[touched].reshape(-1, 3, 3)
+            matrix.data[self.at_diag[touched], :3, :3] += total[touched]
 
     def load(self) -> np.ndarray:
         """(6N,) the active springs' loads at zero displacement, scaled like the system's."""
@@ -111,9 +112,8 @@ class ContactSprings:
         force = np.zeros((n, 6))
         on = np.flatnonzero(self.pair_on)
         push = (-self.k_contact * self.gap0[on])[:, None] * self.axis[on]  # on b; a gap pulls together
-        for k in range(3):
-            force[:, k] += np.bincount(self.pairs[on, 1], push[:, k], minlength=n)
-            force[:, k] -= np.bincount(self.pairs[on, 0], push[:, k], minlength=n)
+        force[:, :3] = sum_per_element(np.concatenate([self.pairs[on, 1], self.pairs[on, 0]]),
+                                       np.concatenate([push, -push]), n)
         e = self.floor_elem[self.floor_on]
         force[e, 1] -= self.k_floor * self.floor_gap0[self.floor_on]
         return (force * self.scale).ravel()
