@@ -55,6 +55,24 @@ def test_lazy_neighbour_lists_match_rebuilding_every_step():
     assert ball < 1e-9
 
 
+def test_bodies_beyond_the_play_region_change_when_lists_are_made_never_a_force():
+    """A ball fired from 2.5 m away (outside the play region until it comes within 1 m) still hits
+    the wall, and a second one flying away outside it (40 m/s) stops the lists being remade: the same state
+    bit for bit as with no region, with far fewer list builds."""
+    shots = ELASTIC[:4] + ["shots=[{time_s=0, position_m=[0, 0.15, 2.5], velocity_m_s=[0, 0, -20], radius_m=0.06},"
+                           " {time_s=0, position_m=[1.5, 0.6, 0], velocity_m_s=[40, 0, 0], radius_m=0.05}]",
+                           "sim.precision=\"f64\""]
+    region = run(shots, frames=9)
+    none = run(shots + ["sim.play_margin_m=1e6"], frames=9)
+    a, b = region.state.to_numpy(), none.state.to_numpy()
+    assert a["ball_vel"][0][2] > -15.0  # the far shot reached the wall and was slowed by it
+    assert np.abs(a["elem_pos"] - region.initial_pos).max() > 1e-3 * region.model.elem_radius
+    for name in ("elem_pos", "elem_vel", "elem_quat", "elem_omega", "ball_pos", "ball_vel"):
+        assert np.array_equal(a[name], b[name]), name
+    builds, builds_none = region.solver.grid.builds[None], none.solver.grid.builds[None]
+    assert builds_none > 400 and builds < 0.5 * builds_none  # the ball flying off at 40 m/s
+
+
 def test_settled_wall_sleeps_and_a_ball_wakes_only_what_it_disturbs():
     # a wall 3x as wide as the tiny one, the ball on its left end
     wide = ["wall.size_m=[0.9, 0.3, 0.08]", "wall.elements=360", "wall.settle_s=0.01",

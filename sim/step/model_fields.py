@@ -42,11 +42,23 @@ PARAMS = {
     "wake_load": (float, "fraction of its breaking limit at which a bond wakes a sleeping end"),
     "compact_fraction": (float, "broken fraction of the bond loop that triggers compaction"),
     "n_bonds": (ti.i32, "bonds of the model (slots past it are padding)"),
+    "play_x_lo": (float, "m, the play region's (sim.play_margin_m) smallest x"),
+    "play_x_hi": (float, "m, its largest x"),
+    "play_z_lo": (float, "m, its smallest z"),
+    "play_z_hi": (float, "m, its largest z"),
 }
 
 
-def param_values(scene, elem_radius: float, n_bonds: int) -> dict:
-    """The scene's constants under the kernels' names (`PARAMS`)."""
+def play_region(scene, elem_pos0: np.ndarray, elem_radius: float) -> tuple:
+    """(x_lo, x_hi, z_lo, z_hi), m: the wall's footprint grown by sim.play_margin_m (0: its
+    largest extent, at least 1 m, so a wall toppling over lands inside it)."""
+    lo, hi = elem_pos0.min(axis=0) - elem_radius, elem_pos0.max(axis=0) + elem_radius
+    margin = scene.sim.play_margin_m or max(1.0, float((hi - lo).max()))
+    return lo[0] - margin, hi[0] + margin, lo[2] - margin, hi[2] + margin
+
+
+def param_values(scene, elem_radius: float, n_bonds: int, play: tuple) -> dict:
+    """The scene's constants under the kernels' names (`PARAMS`); `play` from `play_region`."""
     mat, floor, s = scene.material, scene.floor, scene.sim
     skin = s.neighbour_skin_radii * elem_radius
     reach = 2.0 * elem_radius + skin
@@ -64,6 +76,7 @@ def param_values(scene, elem_radius: float, n_bonds: int) -> dict:
         "eta_ft": floor.damping_tangential_n_s_m, "mu_f": floor.friction_coefficient,
         "sleep_speed": s.sleep_speed_m_s, "sleep_steps": max(1, round(s.sleep_after_s / scene.dt)),
         "wake_load": s.sleep_wake_load, "compact_fraction": s.bond_compaction, "n_bonds": n_bonds,
+        "play_x_lo": play[0], "play_x_hi": play[1], "play_z_lo": play[2], "play_z_hi": play[3],
     }
 
 
@@ -131,7 +144,8 @@ class ModelFields:
         """Write a model of these sizes (its bonds padded to the capacity), its constants, and the
         packing as the breaking reference (zero strain and twist; settling replaces it)."""
         f, mb, m = np_float(), self.bond_capacity, model.n_bonds
-        self.params.assign(param_values(model.scene, model.elem_radius, m))
+        play = play_region(model.scene, model.elem_pos0, model.elem_radius)
+        self.params.assign(param_values(model.scene, model.elem_radius, m, play))
         attach = model.bond_attach.reshape(-1, 2, 3)
         offset, bond, side = model.adjacency
         pairs = model.bond_pairs.reshape(-1, 2)

@@ -460,7 +460,8 @@ class Solver:
             # (38 -> 75 us on the peer scene, one thread; the compiler's code, not the arithmetic)
             s.elem_quat[i] = quat_mul(quat_from_rotvec(h * s.elem_omega[i]), s.elem_quat[i]).normalized()
             s.elem_pos[i] += h * s.elem_vel[i]
-            self.grid.moved(i, s.elem_pos[i], parity)
+            if self._in_play(s.elem_pos[i]):
+                self.grid.moved(i, s.elem_pos[i], parity)
 
     @ti.func
     def _kick_ball(self, k, h_kick):
@@ -489,8 +490,19 @@ class Solver:
             s.ball_pos[k] += (t_now - c.ball_launch_time[k]) * s.ball_vel[k]
             s.ball_force[k] = ti.Vector([0.0, 0.0, 0.0])
             s.ball_torque[k] = ti.Vector([0.0, 0.0, 0.0])
-        if opening and self._ball_in_play(k):  # the others have no list to keep valid
+        if opening and self._ball_in_play(k) and self._in_play(s.ball_pos[k]):  # the others have no list to keep valid
             self.grid.ball_moved(k, s.ball_pos[k], parity)
+
+    @ti.func
+    def _in_play(self, x):
+        """Whether a body at x is in the play region (sim.play_margin_m): only these bodies' moves
+        make the contact lists be remade. Ejecta and spent balls flying or rolling far away kept
+        every list being remade every ~20 steps (the silhouette scene, 1 s after its last shot);
+        beyond the region their contacts with each other go unseen (the floor still holds them),
+        and one coming back is tracked again, its move since the last lists remaking them."""
+        P = self.model.params
+        return (x[0] >= P.play_x_lo[None]) & (x[0] <= P.play_x_hi[None]) & (x[2] >= P.play_z_lo[None]) & (
+            x[2] <= P.play_z_hi[None])
 
     @ti.func
     def _is_awake(self, i):
