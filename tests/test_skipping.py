@@ -70,7 +70,23 @@ def test_bodies_beyond_the_play_region_change_when_lists_are_made_never_a_force(
     for name in ("elem_pos", "elem_vel", "elem_quat", "elem_omega", "ball_pos", "ball_vel"):
         assert np.array_equal(a[name], b[name]), name
     builds, builds_none = region.solver.grid.builds[None], none.solver.grid.builds[None]
-    assert builds_none > 400 and builds < 0.5 * builds_none  # the ball flying off at 40 m/s
+    assert builds_none > 300 and builds < 0.5 * builds_none, (builds, builds_none)  # the ball flying off at 40 m/s
+
+
+def test_a_ball_flying_past_a_still_wall_remakes_the_lists_once_per_skin():
+    """An element and a ball close in by at most the sum of their moves: past a wall at rest, a ball
+    flies a whole skin between list remakes (twice as far as the elements' half skin)."""
+    past = ["wall.settle_s=0.01", "shots[0].position_m=[-0.5, 0.15, 0.5]", "shots[0].velocity_m_s=[20, 0, 0]"]
+    sim = Simulation.from_scene(load_scene(TINY, past), arch="cpu")
+    builds0 = sim.solver.grid.builds[None]
+    start = sim.state.ball_pos.to_numpy()[0].copy()
+    for _ in range(3):
+        sim.step_frame()
+    assert sim.state.elem_awake.to_numpy().sum() == 0  # the wall never stirred
+    flown = np.linalg.norm(sim.state.ball_pos.to_numpy()[0] - start)
+    skin = sim.scene.sim.neighbour_skin_radii * sim.model.elem_radius
+    builds = sim.solver.grid.builds[None] - builds0
+    assert flown / skin - 1 <= builds <= flown / skin + 1, (builds, flown / skin)
 
 
 def test_settled_wall_sleeps_and_a_ball_wakes_only_what_it_disturbs():

@@ -12,7 +12,11 @@ bucket of its cell (a slot taken with one atomic add), its third makes each body
 contact sums, and so the results, the same on every run). Whether this step rebuilds is decided
 from the last move and a request from the host, both fixed for the step's second and third loop:
 
-- `drift2[p]`, the largest squared move in the step of parity p (each step resets the other one);
+- `drift2[p]` and `ball_drift2[p]`, the largest squared move of an element and of a ball in the
+  step of parity p (each step resets the other one). A pair of elements closes by at most twice
+  the first, an element and a ball by the sum of both: a ball may fly almost the whole skin while
+  the elements barely move (its own half of the skin had balls in flight remake every list twice
+  as often as they needed);
 - `rebuild_request`: the host writes 2 (positions written from outside), the next step's first
   loop makes it 1 (this step rebuilds) and the one after 0. No host read is ever needed.
 """
@@ -57,7 +61,8 @@ class NeighbourGrid:
         self.ball_list = ti.field(ti.i32, (n_balls, self.ball_capacity + 1))
         self.pos_at_build = ti.Vector.field(3, float, n)
         self.ball_pos_at_build = ti.Vector.field(3, float, n_balls)
-        self.drift2 = ti.field(float, 2)            # m^2, largest squared move, by step parity
+        self.drift2 = ti.field(float, 2)            # m^2, largest squared move of an element, by step parity
+        self.ball_drift2 = ti.field(float, 2)       # m^2, of a ball
         self.rebuild_request = ti.field(ti.i32, ())  # 2 written by the host, 1 this step, 0 none
         self.builds = ti.field(ti.i32, ())          # rebuilds so far (benchmarks and tests)
         # 1 when the last step's second loop filled the buckets: the next step's first loop empties
@@ -71,8 +76,9 @@ class NeighbourGrid:
         self.builds[None] = 0
         self.overflow[None] = 0
         self.rebuild_request[None] = 2
-        self.drift2[0] = 0.0
-        self.drift2[1] = 0.0
+        for p in ti.static(range(2)):
+            self.drift2[p] = 0.0
+            self.ball_drift2[p] = 0.0
 
     @ti.func
     def request_rebuild(self):
@@ -85,6 +91,7 @@ class NeighbourGrid:
         0 also moves the request on and resets the other parity's move."""
         if k == 0:
             self.drift2[1 - parity] = 0.0
+            self.ball_drift2[1 - parity] = 0.0
             request = self.rebuild_request[None]
             if request > 0:
                 self.rebuild_request[None] = request - 1
@@ -98,22 +105,24 @@ class NeighbourGrid:
 
     @ti.func
     def moved(self, i, x, parity):
-        self._track(ti.cast(x - self.pos_at_build[i], float), parity)
+        self._track(self.drift2, ti.cast(x - self.pos_at_build[i], float), parity)
 
     @ti.func
     def ball_moved(self, k, x, parity):
-        self._track(x - self.ball_pos_at_build[k], parity)
+        self._track(self.ball_drift2, x - self.ball_pos_at_build[k], parity)
 
     @ti.func
-    def _track(self, d, parity):
+    def _track(self, drift2: ti.template(), d, parity):
         d2 = d.dot(d)
-        if d2 > self.drift2[parity]:  # a read first: a float atomic max is a compare-and-swap loop
-            ti.atomic_max(self.drift2[parity], d2)
+        if d2 > drift2[parity]:  # a read first: a float atomic max is a compare-and-swap loop
+            ti.atomic_max(drift2[parity], d2)
 
     @ti.func
     def rebuild_now(self, parity, skin):
         """Whether this step remakes the lists (the same answer in the step's second and third loop)."""
-        return self.rebuild_request[None] == 1 or self.drift2[parity] > (0.5 * skin) ** 2
+        e2, b2 = self.drift2[parity], self.ball_drift2[parity]
+        return self.rebuild_request[None] == 1 or 4.0 * e2 > skin * skin or (
+            b2 > 0.0 and ti.sqrt(b2) + ti.sqrt(e2) > skin)
 
     # --- the second loop ------------------------------------------------------
     @ti.func
