@@ -20,9 +20,15 @@ fracture  scenes/default.toml (the paper's 2048-element wall), shortened to --se
           differences of outcomes: fraction of bonds broken, largest-fragment mass fraction, shape
           IoU, and the size distribution of the debris (KS distance of the mass-weighted fragment
           size CDFs, the largest fragment left out).
-          The reference is also run at --seeds packing seeds: a setting is "within noise" on a
-          measure when its difference from the seed-1 reference is no larger than the largest
-          difference between the seed-1 reference and another seed's reference.
+          The reference is also run at --seeds packing seeds, and once more at seed 1 with its ball
+          1e-6 faster (PERTURBATION): a setting is "within noise" on a measure when its difference
+          from the seed-1 reference is no larger than the noise, the larger of the seed spread (the
+          largest difference between the seed-1 reference and another seed's) and the perturbed
+          spread (the perturbed run's difference from it), so chaos alone is never counted as an
+          error. Measured on 2026-12-17: the perturbed run broke the very same bonds (spread 0), and
+          the three packings broke 764, 757 and 762 of ~12,200 bonds, while the settings differ by
+          7-48: their differences are the integration's (the f64 run at half the default step
+          differs by as much as the default).
 
 Time steps swept: 0.5, 1.0 (the automatic default) and 1.25 x the fracture wall's stability
 bound (above it the engine needs sim.allow_unstable_dt; the largest stable step measured is
@@ -147,6 +153,23 @@ def seed_spread(reference, others, distance=None) -> float:
     reference run at another seed (default distance |a - b|); nan without other seeds."""
     distance = distance or (lambda a, b: abs(float(a) - float(b)))
     values = [distance(reference, o) for o in others]
+    return float(max(values)) if values else float("nan")
+
+
+# the perturbed reference's ball is this much faster (relative): no physical difference, far
+# above f64 rounding, so its outcome shows how far chaos alone moves the reference's
+PERTURBATION = 1e-6
+
+
+def perturbed_shot(scene) -> list:
+    """The --set override that makes the scene's first ball PERTURBATION faster."""
+    v = [float(c) * (1.0 + PERTURBATION) for c in scene.shots[0].velocity_m_s]
+    return [f"shots[0].velocity_m_s=[{v[0]!r}, {v[1]!r}, {v[2]!r}]"]
+
+
+def noise_yardstick(seed_spread_value: float, perturbed_spread: float) -> float:
+    """The noise a setting's difference is judged against: the larger of the two spreads."""
+    values = [v for v in (seed_spread_value, perturbed_spread) if np.isfinite(v)]
     return float(max(values)) if values else float("nan")
 
 
@@ -339,7 +362,7 @@ def _fmt(x, on_front=False) -> str:
 def markdown_table(rows) -> str:
     measures = {**ELASTIC_MEASURES, **FRACTURE_MEASURES}
     head = ["setting", "steps/frame", "elastic wall s", "fracture wall s", *measures.values(),
-            "fracture within seed spread", "on Pareto front"]
+            "fracture within noise", "on Pareto front"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         name = r["setting"] + (" (default)" if r["default"] else "")
@@ -354,7 +377,7 @@ def markdown_table(rows) -> str:
     return "\n".join(lines)
 
 
-def plot(rows, spread, path: Path, title: str):
+def plot(rows, spread, path: Path, title: str):  # spread: the noise yardstick per fracture measure
     measures = {**ELASTIC_MEASURES, **FRACTURE_MEASURES}
     colours = {("verlet", "f32"): "tab:blue", ("verlet", "f64"): "tab:cyan",
                ("euler", "f32"): "tab:red", ("euler", "f64"): "tab:orange"}
@@ -386,7 +409,7 @@ def plot(rows, spread, path: Path, title: str):
         if m == "rms_position_error_r":
             ax.axhline(POSITION_TOLERANCE_R, color="grey", ls=":", lw=1, label="1 % of a radius")
         if m in spread and np.isfinite(spread[m]) and spread[m] > 0:
-            ax.axhline(spread[m], color="grey", ls=":", lw=1, label="reference seed spread")
+            ax.axhline(spread[m], color="grey", ls=":", lw=1, label="reference noise (seed or perturbed spread)")
         if (e == 0).any():
             ax.axhline(floor, color="lightgrey", lw=0.6)
             ax.text(0.01, 0.02, "error 0: drawn at the bottom line", transform=ax.transAxes, fontsize=7, color="grey")
@@ -456,13 +479,16 @@ def main(argv=None):
     # One Taichi precision per process at a time (switching re-initialises Taichi and invalidates every
     # field), so all f64 runs go first; each run keeps only numpy results.
     jobs = [("elastic", reference, 1)] + [("fracture", reference, s) for s in range(1, args.seeds + 1)]
+    jobs += [("perturbed", reference, 1)]
     jobs += [(kind, s, 1) for s in settings for kind in ("elastic", "fracture")]
     jobs.sort(key=lambda j: j[1].precision != "f64")
     frames = {"elastic": max(1, round(args.elastic_seconds * fps)), "fracture": max(1, round(args.seconds * fps))}
+    frames["perturbed"] = frames["fracture"]
     # a rough time estimate: stepping and settling at ELEMENT_STEPS_PER_S, plus ~5 s per run of
     # building, field set-up and kernel compilation
     elements = {"elastic": load_scene(ELASTIC_SCENE).wall.elements, "fracture": base.wall.elements}
     settle_s = {"elastic": load_scene(ELASTIC_SCENE).wall.settle_s, "fracture": base.wall.settle_s}
+    elements["perturbed"], settle_s["perturbed"] = elements["fracture"], settle_s["fracture"]
     steps = {j: (frames[j[0]] + settle_s[j[0]] * fps) * j[1].steps_per_frame for j in jobs}
     estimate = sum(elements[j[0]] * n for j, n in steps.items()) / ELEMENT_STEPS_PER_S + 5.0 * len(jobs)
     print(f"{len(settings)} settings x 2 scenes + {1 + args.seeds} reference runs ({reference.label}): "
@@ -477,6 +503,8 @@ def main(argv=None):
         with tqdm(total=frames[kind], unit="frame", leave=False, file=sys.stderr, desc=kind) as bar:
             if kind == "elastic":
                 res = run_elastic(setting, args.elastic_seconds, bar)
+            elif kind == "perturbed":
+                res = run_fracture(setting, args.seconds, seed, extra + perturbed_shot(base), bar)
             else:
                 res = run_fracture(setting, args.seconds, seed, extra, bar)
         if res["status"] != "ok":
@@ -492,6 +520,9 @@ def main(argv=None):
         raise SystemExit(f"a reference run failed, nothing to compare with: {'; '.join(failed)}")
     spread = {m: seed_spread(frefs[0], frefs[1:], lambda a, b, m=m: fracture_distance(m, a, b))
               for m in FRACTURE_MEASURES}
+    pref = refs[("perturbed", reference, 1)]
+    perturbed = {m: fracture_distance(m, pref, frefs[0]) for m in FRACTURE_MEASURES}
+    noise = {m: noise_yardstick(spread[m], perturbed[m]) for m in FRACTURE_MEASURES}
     rows = []
     for s in settings:
         el, fr = results[("elastic", s, 1)], results[("fracture", s, 1)]
@@ -506,7 +537,7 @@ def main(argv=None):
                      "precision": s.precision, "integrator": s.integrator, "inertia_scale": s.inertia_scale,
                      "dt_over_bound": s.dt_s / bound,
                      "default": is_default(s, fps, bound), "errors": errors,
-                     "within_noise": {m: within_noise(np.nan if errors[m] is None else errors[m], spread[m])
+                     "within_noise": {m: within_noise(np.nan if errors[m] is None else errors[m], noise[m])
                                       for m in FRACTURE_MEASURES},
                      "elastic": _json_run(el),
                      "fracture": _json_run(fr)})
@@ -531,14 +562,14 @@ def main(argv=None):
         best = min(ok, key=lambda r: r["fracture"]["wall_s"])
         recommendation = (f"{best['setting']} ({best['steps_per_frame']} steps/frame): the fastest setting with the "
                           f"elastic RMS position error under {100 * POSITION_TOLERANCE_R:g} % of a radius and every "
-                          f"fracture measure within the reference's seed spread; fracture run "
+                          f"fracture measure within the reference's noise; fracture run "
                           f"{best['fracture']['wall_s']:.1f} s against {default['fracture']['wall_s']:.1f} s for the "
                           f"default ({default['fracture']['wall_s'] / best['fracture']['wall_s']:.2f} x faster); on "
                           f"{sum(best['pareto'].values())} of {len(best['pareto'])} Pareto fronts")
     else:
         best = None
         recommendation = (f"no setting keeps the elastic RMS position error under {100 * POSITION_TOLERANCE_R:g} % of a "
-                          f"radius with every fracture measure within the seed spread")
+                          f"radius with every fracture measure within the reference's noise")
     print()
     print(f"Reference: {reference.label} ({reference.steps_per_frame} steps/frame), f64; elastic run "
           f"{eref['wall_s']:.1f} s (its own energy drift {energy_drift(eref['energy'], eref['e0_j'], eref['ball_kinetic_j']):.2g}); "
@@ -547,6 +578,8 @@ def main(argv=None):
           + ", ".join(f"{f['largest_fragment_fraction']:.4f}" for f in frefs) + "; shape IoU "
           + ", ".join(f"{f['shape_iou']:.4f}" for f in frefs))
     print("Seed spread: " + ", ".join(f"{m} {spread[m]:.4g}" for m in FRACTURE_MEASURES))
+    print(f"Perturbed spread (seed 1, ball {PERTURBATION:g} faster): "
+          + ", ".join(f"{m} {perturbed[m]:.4g}" for m in FRACTURE_MEASURES))
     print()
     print(table)
     print()
@@ -569,7 +602,8 @@ def main(argv=None):
                       "elastic": {**_json_run(eref),
                                   "energy_drift": energy_drift(eref["energy"], eref["e0_j"], eref["ball_kinetic_j"])},
                       "fracture": [_json_run(f) for f in frefs]},
-        "seed_spread": spread,
+        "seed_spread": spread, "perturbed_spread": perturbed, "noise": noise, "perturbation": PERTURBATION,
+        "perturbed_reference": _json_run(pref),
         "rows": rows,
         "recommended": best["setting"] if best else None,
         "recommendation": recommendation,
@@ -582,7 +616,7 @@ def main(argv=None):
         json_path, png_path = args.out, args.out.with_suffix(".png")
         json_path.parent.mkdir(parents=True, exist_ok=True)
         json_path.write_text(json.dumps(data, indent=1))  # the format save_results writes
-    plot(rows, spread, png_path, title)
+    plot(rows, noise, png_path, title)
     print(f"wrote {json_path} and {png_path} ({data['total_wall_s']:.0f} s)")
 
 

@@ -65,6 +65,16 @@ def test_seed_spread_and_within_noise():
     assert not wp.within_noise(np.nan, 0.03) and not wp.within_noise(0.0, np.nan)
 
 
+def test_noise_is_the_larger_spread_and_the_perturbed_ball_is_barely_faster():
+    assert wp.noise_yardstick(0.0004, 0.0016) == 0.0016 and wp.noise_yardstick(0.003, 0.001) == 0.003
+    assert wp.noise_yardstick(np.nan, 0.002) == 0.002 and np.isnan(wp.noise_yardstick(np.nan, np.nan))
+    from sim import load_scene
+    scene = load_scene(wp.FRACTURE_SCENE, wp.FRACTURE_OVERRIDES)
+    faster = load_scene(wp.FRACTURE_SCENE, wp.FRACTURE_OVERRIDES + wp.perturbed_shot(scene))
+    v, w = np.array(scene.shots[0].velocity_m_s), np.array(faster.shots[0].velocity_m_s)
+    assert np.allclose(w, v * (1 + wp.PERTURBATION), rtol=1e-12, atol=0) and not np.array_equal(v, w)
+
+
 def test_frame_dt_rounds_as_the_scene_does():
     from sim.scene import Scene, SimSpec
     for dt in (2.5e-5, 3.125e-6, 4.61e-5, 1.0 / 60.0 / 400.0):
