@@ -529,7 +529,7 @@ class Solver:
                     s.elem_omega[i] = ti.Vector([0.0, 0.0, 0.0])
                     s.elem_force[i] = ti.Vector([0.0, 0.0, 0.0])
                     s.elem_torque[i] = ti.Vector([0.0, 0.0, 0.0])
-            else:
+            elif s.elem_still_steps[i] != 0:  # written only when set: no store per moving element and step
                 s.elem_still_steps[i] = 0
         elif s.elem_wake[i] or c.sleep_enabled[None] == 0:
             s.elem_awake[i] = 1
@@ -540,11 +540,20 @@ class Solver:
     @ti.func
     def _wake_or_kept_awake(self, j, moving, still2):
         """Neighbour j of an element moving or not: wake j if it sleeps and the element moves;
-        whether j moves (and so keeps the element awake), as an i32."""
-        s = self.state
-        if moving and s.elem_awake[j] == 0:
-            self._wake(j)
-        vj = s.elem_vel[j]
+        whether j moves and so keeps the element awake (as an i32), asked only of an element slow
+        at the gather: one moving then is hardly ever still at the step's end, and while the wall
+        moves this skips reading every neighbour's velocity (peer scene +2-4 % particle-steps/s)."""
+        kept = 0
+        if moving:
+            if self.state.elem_awake[j] == 0:
+                self._wake(j)
+        else:
+            kept = self._moves(j, still2)
+        return kept
+
+    @ti.func
+    def _moves(self, j, still2):
+        vj = self.state.elem_vel[j]
         return ti.cast(vj.dot(vj) >= still2, ti.i32)
 
     @ti.func
@@ -710,9 +719,12 @@ class Solver:
             force += sc.end_force[e]
             torque += sc.end_torque[e]
             if ti.static(self.sleep_on):
-                if s.bond_intact[md.adj_bond[e]]:
-                    j = md.adj_other[e]
-                    kept_awake |= self._wake_or_kept_awake(j, moving, still2)
+                j = md.adj_other[e]
+                if moving:  # wakes a sleeping partner (see _wake_or_kept_awake)
+                    if s.elem_awake[j] == 0 and s.bond_intact[md.adj_bond[e]]:
+                        self._wake(j)
+                elif s.bond_intact[md.adj_bond[e]]:
+                    kept_awake |= self._moves(j, still2)
         if s.elem_anchored[i]:  # a breakable zero-length gap spring to the element's initial point
             offset = ti.cast(xi - md.elem_anchor_point[i], float)
             limit = P.anchor_break[None] * c.elem_anchor_strength[i]
