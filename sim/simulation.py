@@ -65,7 +65,8 @@ class Simulation:
             check_step_travel(scene, model.elem_radius, model.elem_vel0, scene.source)  # no tunnelling
         self.arch = init_taichi(self.arch_requested, self.precision)
         self.model = model
-        structure = Structure.of(scene, model.n_elements, bond_capacity(model.n_bonds))
+        extent = float(np.abs(model.elem_pos0).max()) + model.elem_radius  # sets the positions' precision
+        structure = Structure.of(scene, model.n_elements, bond_capacity(model.n_bonds), extent)
         self._workspace, self._release = acquire(structure, self)
         ws = self._workspace
         self.model_fields, self.state, self.control, self.solver = ws.model, ws.state, ws.control, ws.solver

@@ -137,7 +137,9 @@ def test_contacts_and_the_floor_join_the_equilibrium_where_they_press(monkeypatc
 def tall_model():
     """A 1.6 m tall wall with no settle (the tests put it in equilibrium themselves); one size, so
     its kernels compile once for both tests."""
-    scene = Scene(wall=WallSpec(size_m=(1.0, 1.6, 0.08), elements=3200, settle_s=0.0), sim=SimSpec(dt_s=2e-5))
+    # f64 positions: these tests measure the solve's residual motion, under f32's ~1 mm/s rounding jitter at 1.6 m
+    scene = Scene(wall=WallSpec(size_m=(1.0, 1.6, 0.08), elements=3200, settle_s=0.0),
+                  sim=SimSpec(dt_s=2e-5, position_precision="f64"))
     model = build_model(scene, with_cells=False)
     model.stable_dt_estimate()
     return model
@@ -147,7 +149,7 @@ def test_a_wall_starts_nearly_at_rest_from_the_equilibrium_with_contacts(tall_mo
     """Stepped from the static solution, a wall moves ~10x slower with the contacts in the solve
     than with the bonds alone: their load is no longer left to the dynamic settle."""
     from sim.simulation import Simulation
-    from sim.step.state import np_float, np_position
+    from sim.step.state import np_float
     from sim.step.equilibrium import rotvec_to_quat
     model = tall_model
     scene = model.scene
@@ -156,7 +158,7 @@ def test_a_wall_starts_nearly_at_rest_from_the_equilibrium_with_contacts(tall_mo
         for contacts in (True, False):
             model._stiffness = None
             u, theta = static_equilibrium(model, scene.sim.gravity_m_s2, with_contacts=contacts)
-            sim.state.elem_pos.from_numpy((model.elem_pos0 + u).astype(np_position()))
+            sim.state.elem_pos.from_numpy((model.elem_pos0 + u).astype(sim.state.np_position))
             sim.state.elem_quat.from_numpy(rotvec_to_quat(theta).astype(np_float()))
             sim.state.elem_vel.fill(0.0)
             sim.state.elem_omega.fill(0.0)
@@ -229,7 +231,7 @@ def test_the_newton_step_on_the_engines_forces_cancels_most_of_what_the_linear_s
     from sim.simulation import Simulation
     from sim.step.equilibrium import StaticSolve, rotvec_to_quat
     from sim.step.settle import start_from_equilibrium
-    from sim.step.state import np_float, np_position
+    from sim.step.state import np_float
     model = tall_model
     scene = model.scene
     with Simulation(model, arch="cpu") as sim:
@@ -243,7 +245,7 @@ def test_the_newton_step_on_the_engines_forces_cancels_most_of_what_the_linear_s
             return np.quantile(force, 0.99), np.quantile(torque, 0.99)
 
         linear = StaticSolve(model, scene.sim.gravity_m_s2)
-        state.elem_pos.from_numpy((model.elem_pos0 + linear.u).astype(np_position()))
+        state.elem_pos.from_numpy((model.elem_pos0 + linear.u).astype(state.np_position))
         state.elem_quat.from_numpy(rotvec_to_quat(linear.theta).astype(np_float()))
         state.elem_vel.fill(0.0)
         state.elem_omega.fill(0.0)

@@ -312,8 +312,26 @@ def test_fire_launches_a_ball_now_from_a_free_slot(arch):
 
 
 
+def test_positions_are_f64_on_the_cpu_only_for_walls_reaching_past_two_metres():
+    """Within 2 m of the origin an f32 position is rounded to 1.2e-7 m, where walls come to rest;
+    f64 positions there would only cost the step 4-5 %."""
+    import taichi as ti
+    kinds = {}
+    for where in ("[[0.0, 1.0, 0.5]]", "[[0.0, 7.0, 0.0]]"):
+        scene = load_scene(SCENES / "falling_sphere.toml", ['sim.precision="f32"', f"elements.positions_m={where}"])
+        sim = Simulation.from_scene(scene, arch="cpu")
+        kinds[where] = (sim.state.position_type, sim.state.elem_pos.to_numpy().dtype, sim.solver.structure.f64_positions)
+        sim.close()
+    assert kinds["[[0.0, 1.0, 0.5]]"] == (ti.f32, np.float32, False)
+    assert kinds["[[0.0, 7.0, 0.0]]"] == (ti.f64, np.float64, True)
+    scene = load_scene(SCENES / "falling_sphere.toml", ['sim.precision="f32"', "elements.positions_m=[[0.0, 1.0, 0.5]]",
+                                                        'sim.position_precision="f64"'])
+    with Simulation.from_scene(scene, arch="cpu") as sim:  # asked for
+        assert sim.state.position_type == ti.f64
+
+
 def test_a_slow_element_far_from_the_origin_moves_by_every_step():
-    """Positions are f64 on the CPU in f32 runs too: at 7 m from the origin one f32 step of a
+    """Positions of a wall reaching past 2 m are f64 on the CPU in f32 runs too: at 7 m from the origin one f32 step of a
     position is 4.8e-7 m, and a drift of h v = 1e-7 m per step would round to nothing (the element
     would never move; in a wall, the stiff bonds turned such rounding into a jitter that kept tall
     walls from ever resting). Here 1000 steps of h v <= 1e-7 m move it by their sum."""

@@ -11,7 +11,7 @@ import numpy as np
 import taichi as ti
 
 from sim.build.model import Model
-from sim.step.state import np_float, np_position, padded, position_dtype
+from sim.step.state import np_float, np_type, padded, position_dtype
 
 # name: (dtype, unit and meaning); filled from the scene by `Params.from_scene`
 PARAMS = {
@@ -109,8 +109,9 @@ class Params:
 
 @ti.data_oriented
 class ModelFields:
-    def __init__(self, n_elements: int, bond_capacity: int):
+    def __init__(self, n_elements: int, bond_capacity: int, position_type=None):
         n, mb = n_elements, bond_capacity
+        self.position_type = position_type or position_dtype()
         self.n_elements, self.bond_capacity = n, mb
         self.params = Params()
         self.elem_inv_mass = ti.field(float, n)
@@ -128,7 +129,7 @@ class ModelFields:
         self.adj_side = ti.field(ti.i32, 2 * mb)
         self.adj_other = ti.field(ti.i32, 2 * mb)
         self.bond_adj_slot = ti.Vector.field(2, ti.i32, mb)
-        self.elem_anchor_point = ti.Vector.field(3, position_dtype(), n)  # as the positions: no rounding offset
+        self.elem_anchor_point = ti.Vector.field(3, self.position_type, n)  # as the positions: no rounding offset
         # breaking reference (sim.step.settle): bond strain, body-frame directions and twist, and
         # the anchors' positions, of the settled wall
         self.bond_ref_strain = ti.field(float, mb)
@@ -154,7 +155,7 @@ class ModelFields:
         slot[bond, side] = np.arange(len(bond))
         # one kernel for every field (per-field from_numpy would compile one kernel each)
         self._upload((1.0 / model.elem_mass).astype(f), (1.0 / model.elem_inertia).astype(f),
-                     model.elem_pos0.astype(np_position()), padded(pairs, mb, np.int32),
+                     model.elem_pos0.astype(np_type(self.position_type)), padded(pairs, mb, np.int32),
                      padded(attach[:, 0], mb, f), padded(attach[:, 1], mb, f), padded(model.bond_rest_length, mb, f),
                      offset.astype(np.int32), padded(bond, 2 * mb, np.int32), padded(side, 2 * mb, np.int32),
                      padded(other, 2 * mb, np.int32), padded(slot, mb, np.int32))

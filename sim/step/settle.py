@@ -18,7 +18,7 @@ import taichi as ti
 from sim.build.model import Model
 from sim.step.control import Control
 from sim.step.solver import Solver
-from sim.step.state import State, np_float, np_position
+from sim.step.state import State, np_float
 
 # The settle ends early once every element is slower than wall.settle_rest_speed_m_s, looked at
 # every this many steps (a read-back of the velocities)
@@ -75,7 +75,7 @@ def start_from_equilibrium(model: Model, state: State, solver: Solver) -> int:
     r = model.elem_radius
 
     def put(u, theta):
-        state.elem_pos.from_numpy((model.elem_pos0 + u).astype(np_position()))
+        state.elem_pos.from_numpy((model.elem_pos0 + u).astype(state.np_position))
         state.elem_quat.from_numpy(rotvec_to_quat(theta).astype(np_float()))
         state.elem_vel.fill(0.0)
         state.elem_omega.fill(0.0)

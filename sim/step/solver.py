@@ -93,14 +93,18 @@ class Structure:
     local_damping: bool
     compaction: bool
     threads: int = 1  # the frame loop's threads (serial loop only; see frame_loop_threads)
+    f64_positions: bool = False  # sim.step.state.position_dtype
 
     @classmethod
-    def of(cls, scene, n_elements: int, bond_capacity: int) -> "Structure":
+    def of(cls, scene, n_elements: int, bond_capacity: int, extent_m: float = float("inf")) -> "Structure":
+        """extent_m: how far from the origin the wall reaches (it sets the positions' precision)."""
+        from sim.step.state import position_dtype
         serial = uses_serial_loop(scene, n_elements)
         return cls(n_elements, bond_capacity, scene.sim.max_balls, scene.sim.integrator == "verlet",
                    serial, bool(scene.sim.sleep), bool(scene.floor.enabled),
                    scene.material.local_damping > 0.0, scene.sim.bond_compaction > 0.0,
-                   frame_loop_threads(scene, n_elements) if serial else 1)
+                   frame_loop_threads(scene, n_elements) if serial else 1,
+                   position_dtype(extent_m, scene.sim.position_precision) == ti.f64)
 
 
 @ti.data_oriented

@@ -22,22 +22,31 @@ def np_float():
     return np.float64 if ti.lang.impl.get_runtime().default_fp == ti.f64 else np.float32
 
 
-def position_dtype():
-    """Taichi type of element positions: f64 on the CPU at either precision, else the default float.
+# m: a wall reaching further from the origin keeps its positions in f64 on the CPU. An f32 position
+# is rounded to 1.2e-7 m within 2 m of the origin (walls this size come to rest in f32, as every
+# wall did before f64 positions), 2.4e-7 m at 2-4 m and 4.8e-7 m at 4-8 m
+F32_POSITION_LIMIT_M = 2.0
+
+
+def position_dtype(extent_m: float = float("inf"), choice: str = "auto"):
+    """Taichi type of the positions of a wall that reaches `extent_m` from the origin: f64 on the
+    CPU beyond F32_POSITION_LIMIT_M at either precision, else the default float.
 
     In f32 a position is rounded to 2.4e-7 m at 2-4 m from the origin and 4.8e-7 m at 4-8 m; a
     drift of h v below that is lost or rounded up, and the stiff bonds and contacts turned those
     jumps into a jitter that kept every wall taller than ~4 m from ever falling asleep
     (BENCHMARKS.md, "Positions in f64 on the CPU"). The kernels subtract positions in f64 and round the
-    difference; everything else stays in the default float. GPUs keep f32 (f64 is slow or absent
-    there)."""
+    difference; everything else stays in the default float. A wall within 2 m keeps f32 positions:
+    f64 ones cost its step 4-8 %. GPUs keep f32 (f64 is slow or absent there). `choice` is
+    sim.position_precision: "f64" always on the CPU, "float" never."""
     cpu = ti.lang.impl.current_cfg().arch in (ti.x64, ti.arm64)
-    return ti.f64 if cpu else ti.lang.impl.get_runtime().default_fp
+    wide = choice == "f64" or (choice == "auto" and extent_m > F32_POSITION_LIMIT_M)
+    return ti.f64 if cpu and wide else ti.lang.impl.get_runtime().default_fp
 
 
-def np_position():
-    """numpy float type of element positions (`position_dtype`)."""
-    return np.float64 if position_dtype() == ti.f64 else np.float32
+def np_type(dtype):
+    """numpy float type of a Taichi float type."""
+    return np.float64 if dtype == ti.f64 else np.float32
 
 
 def padded(values, length: int, dtype, fill=0) -> np.ndarray:
@@ -57,10 +66,12 @@ class State:
               "ball_radius", "ball_inv_mass", "ball_inv_inertia", "ball_active",
               "elem_contact_peak", "elem_awake", "elem_wake", "elem_still_steps", "time", "step_index")
 
-    def __init__(self, n_elements: int, bond_capacity: int, n_balls: int):
+    def __init__(self, n_elements: int, bond_capacity: int, n_balls: int, position_type=None):
         n, mb, b = n_elements, bond_capacity, n_balls
         self.n_elements, self.bond_capacity, self.n_balls = n, mb, b
-        self.elem_pos = ti.Vector.field(3, position_dtype(), n)
+        self.position_type = position_type or position_dtype()  # `position_dtype`
+        self.np_position = np_type(self.position_type)
+        self.elem_pos = ti.Vector.field(3, self.position_type, n)
         self.elem_vel = ti.Vector.field(3, float, n)
         self.elem_quat = ti.Vector.field(4, float, n)
         self.elem_omega = ti.Vector.field(3, float, n)
@@ -102,7 +113,7 @@ class State:
         self.n_bonds = bond_count
         self.steps = 0
         # one kernel writes every field (per-field from_numpy / fill would compile one kernel each)
-        self._reset(model.elem_pos0.astype(np_position()), model.elem_vel0.astype(f), model.elem_omega0.astype(f), anchored,
+        self._reset(model.elem_pos0.astype(self.np_position), model.elem_vel0.astype(f), model.elem_omega0.astype(f), anchored,
                     shots["pos"].astype(f), shots["vel"].astype(f), shots["radius"].astype(f),
                     (1.0 / shots["mass"]).astype(f), (1.0 / shots["inertia"]).astype(f), bond_count)
 

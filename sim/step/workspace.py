@@ -35,8 +35,9 @@ class Workspace:
     def __init__(self, structure: Structure):
         s = structure
         self.structure = structure
-        self.model = ModelFields(s.n_elements, s.bond_capacity)
-        self.state = State(s.n_elements, s.bond_capacity, s.n_balls)
+        positions = ti.f64 if s.f64_positions else ti.lang.impl.get_runtime().default_fp
+        self.model = ModelFields(s.n_elements, s.bond_capacity, positions)
+        self.state = State(s.n_elements, s.bond_capacity, s.n_balls, positions)
         self.control = Control(s.n_elements, s.bond_capacity, s.n_balls)
         self.solver = Solver(s, self.model, self.state, self.control)
         self._debris = {}  # max_pieces -> Debris (allocated and compiled on first use)
