@@ -11,8 +11,11 @@ STRIP = dict(size_m=(0.3, 1.0, 0.08), elements=614)
 
 @pytest.fixture(scope="module")
 def standing():
-    # sleeping off: the settled wall would start asleep and stand trivially
-    sim = Simulation.from_scene(Scene(wall=WallSpec(**STRIP), sim=SimSpec(frame_rate_hz=20.0, sleep=False)), arch="cpu")
+    # sleeping off: the settled wall would start asleep and stand trivially; f64 positions: with
+    # f32 ones (the default within 2 m of the origin) a ~1 mm/s rounding jitter stays above the
+    # settle's rest speed, so it settles its full time and its early end (tested here) never comes
+    sim = Simulation.from_scene(Scene(wall=WallSpec(**STRIP), sim=SimSpec(frame_rate_hz=20.0, sleep=False,
+                                                                         position_precision="f64")), arch="cpu")
     for _ in range(8):  # 0.4 s
         sim.step_frame()
     return sim
