@@ -19,7 +19,7 @@ from sim.build.model import Model, shot_arrays
 
 def np_float():
     """numpy float type of the Taichi runtime's default float."""
-    return np.float64 if ti.lang.impl.get_runtime().default_fp == ti.f64 else np.float32
+    return np_type(ti.lang.impl.get_runtime().default_fp)
 
 
 # m: a wall reaching further from the origin keeps its positions in f64 on the CPU. An f32 position
