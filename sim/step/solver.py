@@ -106,6 +106,11 @@ class Structure:
                    frame_loop_threads(scene, n_elements) if serial else 1,
                    position_dtype(extent_m, scene.sim.position_precision) == ti.f64)
 
+    @property
+    def position_type(self):
+        """The Taichi type of the element positions (`f64_positions`, else the kernels' float)."""
+        return ti.f64 if self.f64_positions else ti.lang.impl.get_runtime().default_fp
+
 
 @ti.data_oriented
 class Scratch:

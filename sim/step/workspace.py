@@ -35,9 +35,8 @@ class Workspace:
     def __init__(self, structure: Structure):
         s = structure
         self.structure = structure
-        positions = ti.f64 if s.f64_positions else ti.lang.impl.get_runtime().default_fp
-        self.model = ModelFields(s.n_elements, s.bond_capacity, positions)
-        self.state = State(s.n_elements, s.bond_capacity, s.n_balls, positions)
+        self.model = ModelFields(s.n_elements, s.bond_capacity, s.position_type)
+        self.state = State(s.n_elements, s.bond_capacity, s.n_balls, s.position_type)
         self.control = Control(s.n_elements, s.bond_capacity, s.n_balls)
         self.solver = Solver(s, self.model, self.state, self.control)
         self._debris = {}  # max_pieces -> Debris (allocated and compiled on first use)
