@@ -217,7 +217,10 @@ def test_energy_conserved_without_damping(arch):
         energies.append(sim.energies())
     totals = np.array([e["total_j"] for e in energies])
     assert max(e["bond_j"] + e["contact_j"] for e in energies) > 0.02 * e0  # energy really went into springs
-    assert np.abs(totals - e0).max() / e0 < tol(arch, 2e-4, 2e-3)
+    # Verlet's energy oscillates (bounded, no drift) by ~(omega dt)^2 of the fastest excited mode:
+    # 2.6e-4 at this wall's automatic step (75 us), 1.1e-4 at 61 us; a missing or doubled force
+    # term drifts by percent
+    assert np.abs(totals - e0).max() / e0 < tol(arch, 4e-4, 2e-3)
 
 
 @cpu_only

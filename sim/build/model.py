@@ -29,7 +29,7 @@ class Model:
     elem_omega0: np.ndarray        # (N, 3) rad/s
     elem_radius: float             # m
     elem_mass: np.ndarray          # (N,) kg
-    elem_inertia: np.ndarray       # (N,) kg m^2, solid sphere 2/5 m r^2 (isotropic: no gyroscopic term)
+    elem_inertia: np.ndarray       # (N,) kg m^2, isotropic (no gyroscopic term): see element_inertia
     bond_pairs: np.ndarray         # (M, 2) int, first end < second end for Delaunay bonds
     bond_rest_length: np.ndarray   # (M,) m
     bond_attach: np.ndarray        # (M, 2, 3) m, body-frame vector from each end's centre to the bond midpoint
@@ -99,7 +99,9 @@ def _wall_elements(scene: Scene):
         pos = pos[spatial_order(pos, 2.0 * r)]
     n = len(pos)
     mass = np.full(n, scene.material.density_kg_m3 * float(np.prod(size)) / n)
-    return pos, np.zeros_like(pos), np.zeros_like(pos), r, mass, box_lo, box_hi, packing
+    # an element stands for its Voronoi cell: the wall's volume / n, ~1.9x its sphere's
+    cell_radius = max(r, (3.0 * float(np.prod(size)) / n / (4.0 * math.pi)) ** (1.0 / 3.0))
+    return pos, np.zeros_like(pos), np.zeros_like(pos), r, mass, cell_radius, box_lo, box_hi, packing
 
 
 def _explicit_elements(scene: Scene):
@@ -110,7 +112,7 @@ def _explicit_elements(scene: Scene):
     omega = np.asarray(e.angular_velocities_rad_s, dtype=np.float64).reshape(-1, 3) if e.angular_velocities_rad_s else np.zeros((n, 3))
     r = e.radius_m
     mass = np.full(n, ball_mass_inertia(r, scene.material.density_kg_m3)[0])
-    return pos, vel, omega, r, mass, None, None, None
+    return pos, vel, omega, r, mass, r, None, None, None
 
 
 @small_pages()
@@ -128,9 +130,9 @@ def build_model(scene: Scene, with_cells: bool = True, progress=None) -> Model:
             progress(name)
 
     if scene.wall is not None:
-        pos, vel, omega, r, mass, box_lo, box_hi, packing = _wall_elements(scene)
+        pos, vel, omega, r, mass, inertia_radius, box_lo, box_hi, packing = _wall_elements(scene)
     else:
-        pos, vel, omega, r, mass, box_lo, box_hi, packing = _explicit_elements(scene)
+        pos, vel, omega, r, mass, inertia_radius, box_lo, box_hi, packing = _explicit_elements(scene)
     lap("packing")
     if scene.bonds.pairs:
         pairs = np.asarray(scene.bonds.pairs, dtype=np.int64).reshape(-1, 2)
@@ -158,7 +160,7 @@ def build_model(scene: Scene, with_cells: bool = True, progress=None) -> Model:
         info.update(packing_iterations=packing.iterations, elements_removed=packing.removed)
     model = Model(
         scene=scene, elem_pos0=pos, elem_vel0=vel, elem_omega0=omega, elem_radius=r, elem_mass=mass,
-        elem_inertia=sphere_inertia(mass, r) * scene.material.rotational_inertia_scale, bond_pairs=pairs, bond_rest_length=rest_length, bond_attach=attach,
+        elem_inertia=element_inertia(mass, inertia_radius, scene.material.rotational_inertia_scale), bond_pairs=pairs, bond_rest_length=rest_length, bond_attach=attach,
         bond_strength=np.asarray(scene.bonds.strength, dtype=np.float64) if scene.bonds.strength else np.ones(len(pairs)), bond_level=np.zeros(len(pairs), dtype=np.int32),
         adjacency=bond_adjacency(pairs, len(pos)), anchor_elem=anchors, box_lo=box_lo, box_hi=box_hi, cells=cells,
         packing=packing, info=info,
@@ -167,6 +169,16 @@ def build_model(scene: Scene, with_cells: bool = True, progress=None) -> Model:
     if scene.sim.dt_s <= 0.0:  # automatic: a fraction of this wall's own bound, sub-stepped for fast bodies
         model.scene = scene.with_dt(min(scene.sim.dt_bound_fraction * model.stable_dt_estimate(), travel_dt(scene, r, vel)))
     return model
+
+
+def element_inertia(mass_kg, inertia_radius_m, scale=1.0):
+    """An element's moment of inertia (kg m^2): a solid sphere's 2/5 m R^2, R the radius of the
+    sphere of the element's own volume (a wall element stands for its Voronoi cell, the wall's volume
+    / n: R = 1.24 r in the paper's packing; an explicit element is its sphere, R = r), times
+    material.rotational_inertia_scale. Of all bodies of one mass and volume the sphere has the least
+    mean moment, and a cube's is only 8 % more: the cell's mass with the sphere's radius (2/5 m r^2,
+    what this replaces) spun the cell 1.5x too easily, and its spin modes bounded the time step."""
+    return sphere_inertia(mass_kg, inertia_radius_m) * scale
 
 
 def sphere_inertia(mass_kg, radius_m):
