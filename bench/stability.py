@@ -83,7 +83,9 @@ def stress_cases(quick):
     }
     out = []
     for name, overrides in cases.items():
-        sim = Simulation.from_scene(load_scene(TINY, overrides))
+        # the automatic step, as a user gets it: it sub-steps for a fast ball, where the scene's
+        # fixed 35 us is refused (a 200 m/s ball would move 0.4 r per step: tunnelling)
+        sim = Simulation.from_scene(load_scene(TINY, ["sim.dt_s=0"] + overrides))
         t0 = time.perf_counter()
         status = "ok"
         for _ in range(6 if quick else 30):

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from scipy.spatial import Delaunay, cKDTree
 
-from sim import Scene, WallSpec, build_model
+from sim import ElementsSpec, Scene, WallSpec, build_model
 from sim.build.bonds import bond_adjacency, delaunay_edges
 from sim.measure.fragments import fragment_ids, fragment_table
 from sim.build.packing import pack_box, spatial_order
@@ -91,6 +91,33 @@ def test_voronoi_cells_fill_the_wall(wall_model):
 
 def test_wall_mass_is_density_times_volume(wall_model):
     assert wall_model.elem_mass.sum() == pytest.approx(2400.0 * 1.0 * 1.0 * 0.08)
+
+
+def _cell_moments(cells, density):
+    """Each Voronoi cell's mean moment of inertia about its element's centre, (2/3) rho int |x|^2 dV,
+    summed over the tetrahedra (centre, triangle): int |x|^2 = V / 10 (|a|^2 + |b|^2 + |c|^2 + a.b + b.c + c.a)."""
+    out = np.zeros(cells.n_cells)
+    for i in range(cells.n_cells):
+        verts, tris = cells.cell(i)
+        a, b, c = verts[tris[:, 0]], verts[tris[:, 1]], verts[tris[:, 2]]
+        vol = np.abs(np.einsum("ij,ij->i", a, np.cross(b, c))) / 6.0
+        second = vol / 10.0 * (np.sum(a * a + b * b + c * c + a * b + b * c + c * a, axis=1))
+        out[i] = 2.0 / 3.0 * density * second.sum()
+    return out
+
+
+def test_elements_spin_with_their_cells_inertia(wall_model):
+    # an element stands for its Voronoi cell: its moment of inertia is a sphere's of the cell's
+    # volume, the least any body of that mass and volume has, so under the cells' own about their
+    # centres (0.72 of them: cells are not spheres, nor centred on their element); the sphere's
+    # radius with the cell's mass (2/5 m r^2, before) gave 0.47 of them
+    md = wall_model
+    cells = _cell_moments(md.cells, 2400.0)
+    ratio = md.elem_inertia.sum() / cells.sum()
+    assert 0.65 < ratio < 1.0
+    assert (0.4 * md.elem_mass * md.elem_radius ** 2).sum() / cells.sum() < 0.5
+    explicit = build_model(Scene(elements=ElementsSpec(positions_m=((0.0, 0.5, 0.0),), radius_m=0.02)), with_cells=False)
+    assert explicit.elem_inertia[0] == pytest.approx(0.4 * explicit.elem_mass[0] * 0.02 ** 2, rel=1e-12)
 
 
 def test_anchors_are_the_bottom_band(wall_model):

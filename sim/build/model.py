@@ -176,8 +176,10 @@ def element_inertia(mass_kg, inertia_radius_m, scale=1.0):
     sphere of the element's own volume (a wall element stands for its Voronoi cell, the wall's volume
     / n: R = 1.24 r in the paper's packing; an explicit element is its sphere, R = r), times
     material.rotational_inertia_scale. Of all bodies of one mass and volume the sphere has the least
-    mean moment, and a cube's is only 8 % more: the cell's mass with the sphere's radius (2/5 m r^2,
-    what this replaces) spun the cell 1.5x too easily, and its spin modes bounded the time step."""
+    mean moment: the paper wall's cells have 1.38x this about their elements' centres (they are
+    neither spheres nor centred on them; tests/test_build.py), so this is their inertia from below,
+    without the cells (a run builds none). The cell's mass with the sphere's radius (2/5 m r^2, what
+    this replaces) spun an element 1.5x too easily, and the spin modes bound the time step."""
     return sphere_inertia(mass_kg, inertia_radius_m) * scale
 
 
