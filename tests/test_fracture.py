@@ -204,3 +204,30 @@ def test_bend_bound_clears_only_bends_below_the_limit():
     well_inside = bend + tilt < 0.9 * limit
     assert well_inside.sum() > 0.1 * n
     assert clear[well_inside].mean() > 0.99
+
+
+def test_twist_arctangent_is_accurate_to_f32_rounding():
+    """The bond loop's arctangent (no libm call) against numpy's in f64, over every branch: the short
+    series below 0.0625 (where a bond's half twist nearly always is), the polynomial and its two
+    range reductions, and both signs: the series within 0.64 f32 ulp of the true value (measured),
+    the polynomial within 2.1 (its (t - 1) / (t + 1) reduction rounds)."""
+    import taichi as ti
+    from sim.step.runtime import init_taichi
+    from sim.step.quat import atan_f32
+    init_taichi("cpu", "f32")
+    x = np.concatenate([np.geomspace(1e-8, 1e4, 20_000), np.linspace(0.06, 0.065, 2001), [0.0625]]).astype(np.float32)
+    x = np.concatenate([x, -x])
+    out = np.zeros(len(x), np.float32)
+
+    @ti.kernel
+    def evaluate(v: ti.types.ndarray(), res: ti.types.ndarray()):
+        for i in range(v.shape[0]):
+            res[i] = atan_f32(v[i])
+
+    evaluate(x, out)
+    exact = np.arctan(x.astype(np.float64))
+    ulp = np.spacing(np.abs(exact).astype(np.float32)).astype(np.float64)
+    error = np.abs(out - exact) / ulp
+    short = np.abs(x) < 0.0625
+    assert error[short].max() <= 1.0
+    assert error.max() <= 2.5

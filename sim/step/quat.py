@@ -40,6 +40,27 @@ def is_f64() -> bool:
     return ti.lang.impl.get_runtime().default_fp == ti.f64
 
 
+UNIT_NEWTON_WITHIN = 1e-4  # |q|^2 this close to 1: one Newton step leaves (3/8) 1e-8, under f32 rounding
+
+
+@ti.func
+def renormalized(q):
+    """q / |q| for a quaternion that is unit but for rounding (the product of two unit ones): in f32
+    one Newton step for 1 / sqrt(|q|^2) from 1, q (3 - |q|^2) / 2, which leaves an error of
+    (3/8) (|q|^2 - 1)^2, under f32 rounding here, instead of a square root and a division on the
+    drift's longest chain; anything further from unit, and f64, the exact normalisation."""
+    out = q
+    if ti.static(not is_f64()):
+        n2 = q.dot(q)
+        if ti.abs(n2 - 1.0) < UNIT_NEWTON_WITHIN:
+            out = q * (1.5 - 0.5 * n2)
+        else:
+            out = q.normalized()
+    else:
+        out = q.normalized()
+    return out
+
+
 @ti.func
 def quat_from_rotvec(w):
     """exp map: the rotation by angle |w| about w / |w|.
@@ -78,18 +99,29 @@ def sin_f32(x):
     return out
 
 
+ATAN_SHORT_SERIES_BELOW = 0.0625  # t^6 / 7 = 8.5e-9 relative here, under f32's 6e-8 half ulp
+
+
 @ti.func
 def atan_f32(x):
     """arctan to f32 rounding without a libm call (Cephes atanf: two range reductions and a
     degree-9 odd polynomial): libm's atan2f was ~12 % of a fracture run's step time."""
     t = ti.abs(x)
-    base = 0.0
-    if t > 2.414213562373095:  # tan(3 pi / 8)
-        base, t = 0.5 * math.pi, -1.0 / t
-    elif t > 0.4142135623730950:  # tan(pi / 8)
-        base, t = 0.25 * math.pi, (t - 1.0) / (t + 1.0)
-    z = t * t
-    y = base + (((8.05374449538e-2 * z - 1.38776856032e-1) * z + 1.99777106478e-1) * z - 3.33329491539e-1) * z * t + t
+    y = 0.0
+    if t < ATAN_SHORT_SERIES_BELOW:
+        # a bond's half twist is nearly always here: the series to t^5 (the next term, t^7 / 7, is
+        # under half an f32 ulp of t), two multiply-adds deep instead of the polynomial's four: the
+        # twist is on the bond loop's longest chain of dependent operations
+        z = t * t
+        y = t + t * z * (0.2 * z - 1.0 / 3.0)
+    else:
+        base = 0.0
+        if t > 2.414213562373095:  # tan(3 pi / 8)
+            base, t = 0.5 * math.pi, -1.0 / t
+        elif t > 0.4142135623730950:  # tan(pi / 8)
+            base, t = 0.25 * math.pi, (t - 1.0) / (t + 1.0)
+        z = t * t
+        y = base + (((8.05374449538e-2 * z - 1.38776856032e-1) * z + 1.99777106478e-1) * z - 3.33329491539e-1) * z * t + t
     return ti.math.sign(x) * y
 
 

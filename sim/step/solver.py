@@ -36,7 +36,7 @@ from sim.step.forces import (bend_clear, bend_exceeds, bond_state, contact_energ
                               sphere_contact)
 from sim.step.model_fields import ModelFields
 from sim.step.neighbours import NeighbourGrid, ball_in_play
-from sim.step.quat import angle_between, quat_from_rotvec, quat_mul, quat_rotate_inv
+from sim.step.quat import angle_between, quat_from_rotvec, quat_mul, quat_rotate_inv, renormalized
 from sim.step.state import State
 
 
@@ -467,7 +467,7 @@ class Solver:
         if self._is_awake(i) and h != 0.0:
             # the turn before the move: with f64 positions the other order made the loop 2x slower
             # (38 -> 75 us on the peer scene, one thread; the compiler's code, not the arithmetic)
-            s.elem_quat[i] = quat_mul(quat_from_rotvec(h * s.elem_omega[i]), s.elem_quat[i]).normalized()
+            s.elem_quat[i] = renormalized(quat_mul(quat_from_rotvec(h * s.elem_omega[i]), s.elem_quat[i]))
             s.elem_pos[i] += h * s.elem_vel[i]
             if self._in_play(s.elem_pos[i]):
                 self.grid.moved(i, s.elem_pos[i], parity)
@@ -492,7 +492,7 @@ class Solver:
                 self._kick_ball(k, h)
             if opening:
                 s.ball_pos[k] += h * s.ball_vel[k]
-                s.ball_quat[k] = quat_mul(quat_from_rotvec(h * s.ball_omega[k]), s.ball_quat[k]).normalized()
+                s.ball_quat[k] = renormalized(quat_mul(quat_from_rotvec(h * s.ball_omega[k]), s.ball_quat[k]))
         elif opening and t_now >= c.ball_launch_time[k]:
             s.ball_active[k] = 1  # enters with zero force: its contacts are computed this step
             # where it would be had it flown since its launch time (no step is lost)
