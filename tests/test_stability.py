@@ -132,3 +132,53 @@ def test_a_neighbour_list_overflow_stops_the_run_with_a_diagnosis():
     sim.step(1)
     with pytest.raises(SimulationDiverged, match=r"neighbour list or grid bucket overflowed by 11 \(capacities: 48"):
         sim.check_health()
+
+
+def _leapfrog_growth(stiffness, damping, h):
+    """Largest |eigenvalue| of one step of velocity Verlet with the dashpots fed the half-step
+    velocity (as the kernels do), unit masses: (x_n, v_{n-1/2}) -> (x_{n+1}, v_{n+1/2})."""
+    eye = np.eye(len(stiffness))
+    kick = eye - h * damping
+    step = np.block([[eye - h * h * stiffness, h * kick], [-h * stiffness, kick]])
+    return np.abs(np.linalg.eigvals(step)).max()
+
+
+def test_the_tight_bounds_condition_keeps_a_damped_system_stable():
+    """sim.build.stability's tighter bound rests on: Verlet is stable while (h/2) C + (h^2/4) K < 1
+    (mass-weighted, largest eigenvalue). Random stiffness and damping matrices that do not commute
+    (the dashpots and springs of different shapes): stable at the largest such h, and that h is
+    longer than the one from adding the two largest eigenvalues (Weyl)."""
+    rng = np.random.default_rng(3)
+    gained = 0
+    for _ in range(200):
+        n = int(rng.integers(2, 8))
+        a = rng.standard_normal((n, n)) * rng.uniform(0.1, 3.0)
+        b = rng.standard_normal((n, int(rng.integers(1, n + 1)))) * rng.uniform(0.0, 3.0)
+        stiffness, damping = a @ a.T, b @ b.T
+
+        def largest_h(lam):
+            lo, hi = 1e-6, 100.0
+            for _ in range(60):
+                mid = np.sqrt(lo * hi)
+                lo, hi = (mid, hi) if lam(mid) < 1.0 else (lo, mid)
+            return lo
+
+        tight = largest_h(lambda h: np.linalg.eigvalsh(0.5 * h * damping + 0.25 * h * h * stiffness).max())
+        k_max, c_max = np.linalg.eigvalsh(stiffness).max(), np.linalg.eigvalsh(damping).max()
+        weyl = largest_h(lambda h: 0.5 * h * c_max + 0.25 * h * h * k_max)
+        assert _leapfrog_growth(stiffness, damping, tight) <= 1.0 + 1e-9
+        assert tight >= weyl * (1.0 - 1e-9)
+        gained += tight > 1.01 * weyl
+    assert gained > 100  # it is tighter for most of them
+
+
+def test_the_paper_walls_bound_is_tighter_than_weyls():
+    """The paper wall's bound (the tight one) is longer than Weyl's: its spin modes, which set the
+    step, no longer take the contacts' normal dashpots (bench/stability.py measures both against
+    the largest stable step)."""
+    from sim import Scene
+    from sim.build.model import build_model
+    from sim.build import stability as st
+    model = build_model(Scene(), with_cells=False)
+    weyl, tight = st.weyl_stable_dt(model), model.stable_dt_estimate()
+    assert 1.04 * weyl < tight < 1.3 * weyl
