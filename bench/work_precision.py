@@ -2,7 +2,7 @@
 and velocity Verlet against symplectic Euler. Writes bench/results/work_precision.json and
 docs/img/work_precision.png, and prints a markdown table for BENCHMARKS.md.
 
-    python bench/work_precision.py [--quick] [--seconds 0.35] [--elastic-seconds 0.5] [--seeds 3]
+    python bench/work_precision.py [--quick] [--seconds 0.35] [--elastic-seconds 0.5] [--seeds 5]
                                    [--ref-divisor 4] [--out PATH.json]
 
 Every setting (dt x precision x integrator) runs two scenes on arch cpu; each is compared with a
@@ -440,7 +440,7 @@ def parse_args(argv=None):
     ap.add_argument("--elastic-seconds", type=float, default=None,
                     help="simulated seconds of the elastic impact (default 0.5; 0.1 with --quick)")
     ap.add_argument("--seeds", type=int, default=None,
-                    help="packing seeds of the fracture reference, for the noise yardstick (default 3; 2 with --quick; at least 2)")
+                    help="packing seeds of the fracture reference, for the noise yardstick (default 5; 2 with --quick; at least 2): with 3 the spread of a first hit that moves a handful of elements between fragments was as thin as 2 elements")
     ap.add_argument("--ref-divisor", type=int, default=None,
                     help="the reference's dt is the default (automatic) step / this (default 4; 2 with --quick)")
     ap.add_argument("--out", type=Path, default=None,
@@ -450,7 +450,7 @@ def parse_args(argv=None):
     q = args.quick
     args.seconds = args.seconds if args.seconds is not None else (0.12 if q else 0.35)
     args.elastic_seconds = args.elastic_seconds if args.elastic_seconds is not None else (0.1 if q else 0.5)
-    args.seeds = args.seeds if args.seeds is not None else (2 if q else 3)
+    args.seeds = args.seeds if args.seeds is not None else (2 if q else 5)
     args.ref_divisor = args.ref_divisor if args.ref_divisor is not None else (2 if q else 4)
     if args.seeds < 2:
         ap.error("--seeds must be at least 2 (the seed spread needs two references)")
