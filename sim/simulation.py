@@ -90,6 +90,9 @@ class Simulation:
         self._debris = None
         self.enable_debris(scene.debris.enabled)
         self.fastest_launch_m_s = max([float(np.linalg.norm(shot.velocity_m_s)) for shot in scene.shots] + [0.0])
+        # the kinetic energy every ball brings (J): what a pinched element can be given at most
+        self.launched_energy_j = sum(0.5 * float(ball_mass_inertia(shot.radius_m, shot.density_kg_m3)[0])
+                                     * float(np.dot(shot.velocity_m_s, shot.velocity_m_s)) for shot in scene.shots)
         # what the start itself can give an element: its initial speed, or all the elastic energy
         # stored at t = 0 (initial overlaps, the settled wall's load) put into the lightest element
         e = self.energies()
@@ -155,12 +158,17 @@ class Simulation:
         return self._debris if self.debris_enabled else None
 
     def speed_limit_m_s(self) -> float:
-        """No element of a healthy run moves faster than this: 3 x the fastest ball launched (a
-        light body struck by a heavy one leaves at up to 2 x its speed) or initial speed scale,
-        plus a free fall from FREE_FALL_M, plus 1 m/s."""
+        """No element of a healthy run moves faster than this: the faster of 3 x the fastest ball
+        launched (a light body struck by a heavy one leaves at up to 2 x its speed) and the lightest
+        element carrying the kinetic energy of every ball launched, or the start's own speed scale;
+        plus a free fall from FREE_FALL_M, plus 1 m/s. The energy is the bound that holds: an element
+        pinched between a ball and the floor is shot out at 78 m/s by a 15 m/s steel ball, at any
+        step (tests/test_stability.py), and the app read that as a blow-up. An unstable step pumps
+        energy in without end, so it still passes this within a few frames."""
         g = float(np.linalg.norm(self.scene.sim.gravity_m_s2))
-        fastest = max(self.fastest_launch_m_s, self.initial_speed_scale_m_s)
-        return 3.0 * fastest + math.sqrt(2.0 * g * FREE_FALL_M) + 1.0
+        pinched = math.sqrt(2.0 * self.launched_energy_j / float(self.model.elem_mass.min()))
+        fastest = max(3.0 * self.fastest_launch_m_s, pinched, 3.0 * self.initial_speed_scale_m_s)
+        return fastest + math.sqrt(2.0 * g * FREE_FALL_M) + 1.0
 
     def check_health(self):
         """Raise SimulationDiverged naming the elements and the step if any position or velocity is no
@@ -193,7 +201,8 @@ class Simulation:
                 f"the simulation blew up by step {self.state.steps} (t = {self.time_s:.6g} s, after frame "
                 f"{self.frames_done}): element {fast[np.argmax(speed[fast])]} moves at {speed.max():.4g} m/s and "
                 f"{len(fast)} elements move faster than {limit:.4g} m/s (3 x the fastest ball launched or initial "
-                f"speed, plus a fall from {FREE_FALL_M:g} m: more than any collision can give); dt = {self.dt:.4g} s against the "
+                f"speed, or all the balls' kinetic energy in the lightest element, plus a fall from {FREE_FALL_M:g} m: "
+                f"more than any collision can give); dt = {self.dt:.4g} s against the "
                 f"stability bound {self.model.stable_dt_estimate():.4g} s", self.state.steps, {"element speed": fast})
         if bad:
             steps = self.state.steps
@@ -279,6 +288,7 @@ class Simulation:
         mass, inertia = ball_mass_inertia(radius_m, density_kg_m3)
         self._place_ball(slot, start, velocity, radius_m, mass, inertia, self.time_s)
         self.fastest_launch_m_s = max(self.fastest_launch_m_s, float(np.linalg.norm(velocity)))
+        self.launched_energy_j += 0.5 * float(mass) * float(np.dot(velocity, velocity))
         self.control.shots_used += 1
         return slot
 

@@ -57,7 +57,43 @@ def test_check_health_names_the_element():
     sim.state.elem_vel.from_numpy(vel)
     with pytest.raises(SimulationDiverged, match=r"element 3 moves at") as err:
         sim.check_health()
-    assert sim.speed_limit_m_s() == pytest.approx(3 * 15.0 + (2 * 9.81 * 10) ** 0.5 + 1, rel=1e-3)
+    # the tiny wall's 0.06 m steel ball at 15 m/s: 794 J, which its lightest element (0.144 kg) would
+    # carry at 105 m/s, more than 3 x 15
+    ball = 7800.0 * 4.0 / 3.0 * np.pi * 0.06 ** 3
+    pinched = (2 * 0.5 * ball * 15.0 ** 2 / sim.model.elem_mass.min()) ** 0.5
+    assert pinched > 3 * 15.0
+    assert sim.speed_limit_m_s() == pytest.approx(pinched + (2 * 9.81 * 10) ** 0.5 + 1, rel=1e-3)
+
+
+def test_an_element_pinched_between_a_ball_and_the_floor_is_no_blow_up(tmp_path):
+    """A lone element on the floor under a falling 0.08 m steel ball at 15 m/s is squeezed out at
+    ~78 m/s, 5x the ball's speed, at any time step: the soft contacts' physics, not a divergence
+    (the app stopped on it, as 3 x the ball's speed was the limit). check_health lets it pass: the
+    ball's kinetic energy bounds what an element can be given."""
+    speeds = {}
+    for dt in (4.3e-5, 1e-5):
+        scene = tmp_path / f"pinch_{dt}.toml"
+        scene.write_text(f"""
+[elements]
+positions_m = [[0.0, 0.017, 0.0], [0.3, 0.017, 0.0]]
+radius_m = 0.017
+[sim]
+frames = 12
+dt_s = {dt}
+[[shots]]
+position_m = [0.005, 0.3, 0.0]
+velocity_m_s = [0.0, -15.0, 0.0]
+radius_m = 0.08
+""")
+        sim = Simulation.from_scene(load_scene(scene), arch="cpu")
+        fastest = 0.0
+        for _ in range(12):
+            sim.step_frame()
+            sim.check_health()
+            fastest = max(fastest, float(np.linalg.norm(sim.state.elem_vel.to_numpy(), axis=1).max()))
+        speeds[dt] = fastest
+    assert speeds[4.3e-5] > 4.0 * 15.0  # really pinched: past the old limit of 3 x 15 + a fall
+    assert speeds[4.3e-5] == pytest.approx(speeds[1e-5], rel=0.02)  # the same at a quarter of the step
 
 
 @pytest.mark.parametrize("overrides", [
