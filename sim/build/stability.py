@@ -104,7 +104,7 @@ def bonded_eigenvalue(model) -> float:
 def stable_dt(model) -> float:
     """The step bound (s) of a model: see the module docstring."""
     weyl = weyl_stable_dt(model)
-    if model.n_bonds == 0 or not 12 <= 6 * model.n_elements <= 6 * TIGHT_MAX_ELEMENTS \
+    if model.n_bonds == 0 or not 2 <= model.n_elements <= TIGHT_MAX_ELEMENTS \
             or model.n_bonds > GERSHGORIN_ONLY_ABOVE or not math.isfinite(weyl):
         return weyl
     with one_blas_thread():

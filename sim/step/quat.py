@@ -49,13 +49,13 @@ def renormalized(q):
     one Newton step for 1 / sqrt(|q|^2) from 1, q (3 - |q|^2) / 2, which leaves an error of
     (3/8) (|q|^2 - 1)^2, under f32 rounding here, instead of a square root and a division on the
     drift's longest chain; anything further from unit, and f64, the exact normalisation."""
-    out = q
+    n2 = q.dot(q)
+    near_unit = False
     if ti.static(not is_f64()):
-        n2 = q.dot(q)
-        if ti.abs(n2 - 1.0) < UNIT_NEWTON_WITHIN:
-            out = q * (1.5 - 0.5 * n2)
-        else:
-            out = q.normalized()
+        near_unit = ti.abs(n2 - 1.0) < UNIT_NEWTON_WITHIN
+    out = q
+    if near_unit:
+        out = q * (1.5 - 0.5 * n2)
     else:
         out = q.normalized()
     return out
