@@ -42,7 +42,8 @@ def one_size(elements: int, settle_s: float) -> dict:
     return {"elements": sim.model.n_elements, "bonds": sim.model.n_bonds, "ready_s": ready_s,
             "phases_s": sim.build_phases_s, "first_frame_s": time.perf_counter() - t1,
             "steps_per_frame": sim.scene.steps_per_frame, "dt_s": sim.dt, "settle_steps": sim.settle_steps, "step_loop": sim.summary()["step_loop"],
-            "peak_rss_gib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20}
+            "peak_rss_gib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20,
+            "height_m": side, "buckling_height_m": sim.model.info.get("buckling_height_m")}
 
 
 def plot(rows, path):

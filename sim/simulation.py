@@ -87,6 +87,9 @@ class Simulation:
         self._sync()
         self.settle_time_s = time.perf_counter() - t0 if self._settled_pose is not None else 0.0
         self.build_phases_s = phases  # seconds per part of getting ready to step (summary's build_phases_s)
+        from sim.step.equilibrium import buckling_warning
+        # what a user should know of this scene before it runs (summary's warnings; the CLI prints them)
+        self.warnings = [w for w in (buckling_warning(model),) if w]
         self._debris = None
         self.enable_debris(scene.debris.enabled)
         self.fastest_launch_m_s = max([float(np.linalg.norm(shot.velocity_m_s)) for shot in scene.shots] + [0.0])
@@ -428,6 +431,7 @@ class Simulation:
             "settle_time_s": self.settle_time_s,
             "build_phases_s": self.build_phases_s,
             "settle_steps": self.settle_steps,
+            "warnings": list(self.warnings),
             "element_steps_per_s": md.n_elements * steps / self.wall_time_s if self.wall_time_s > 0 else 0.0,
             "kinetic_energy_j": e["kinetic_j"],
             "energy_j": e,

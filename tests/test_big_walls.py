@@ -280,3 +280,36 @@ def test_a_newton_step_that_raises_the_forces_is_not_kept(tall_model, monkeypatc
         plain = equilibrium.StaticSolve(model, model.scene.sim.gravity_m_s2)
     assert np.array_equal(poses[30.0], model.elem_pos0 + plain.u)      # reverted
     assert not np.array_equal(poses[1.0], model.elem_pos0 + plain.u)   # kept
+
+
+def _buckling_height(size_m, bond_stiffness_n_m=1.0e6):
+    """The self-weight buckling height estimated from a wall's static solve (no kernels)."""
+    from sim.scene.spec import MaterialSpec
+    from sim.step.equilibrium import StaticSolve, self_weight_buckling_height
+    scene = Scene(wall=WallSpec(size_m=size_m, elements=round(2048 * size_m[0] * size_m[1]), settle_s=0.0),
+                  material=MaterialSpec(bond_stiffness_n_m=bond_stiffness_n_m))
+    model = build_model(scene, with_cells=False)
+    return model, self_weight_buckling_height(model, StaticSolve(model, scene.sim.gravity_m_s2).u)
+
+
+def test_a_wall_taller_than_its_self_weight_buckling_height_is_told_so(tall_model):
+    """Greenhill's clamped column with the modulus the wall's own sag gives: a material property,
+    so walls of one material and depth get the same height whatever their size, and it scales as
+    the stiffness^(1/3). Measured without a ball (docstring of self_weight_buckling_height): a
+    1 x 2 m wall of the paper's material stands, a 1 x 3 m one leans over, so 2-3 m."""
+    from sim.step.equilibrium import buckling_warning
+    from sim.step.settle import start_from_equilibrium
+    from sim.simulation import Simulation
+    with Simulation(tall_model, arch="cpu") as sim:  # the settle's own path stores it
+        tall_model._stiffness = None
+        start_from_equilibrium(tall_model, sim.state, sim.solver)
+    paper = tall_model.info["buckling_height_m"]
+    assert 2.0 < paper < 3.0
+    assert buckling_warning(tall_model) is None  # 1.6 m tall
+    narrow, narrow_limit = _buckling_height((0.3, 3.2, 0.08))
+    assert narrow_limit == pytest.approx(paper, rel=0.05)
+    narrow.info["buckling_height_m"] = narrow_limit
+    message = buckling_warning(narrow)
+    assert "3.2 m tall" in message and "wall.size_m" in message and "material.bond_stiffness_n_m" in message
+    _, soft = _buckling_height((0.3, 1.0, 0.08), bond_stiffness_n_m=2.0e5)
+    assert soft / paper == pytest.approx(0.2 ** (1.0 / 3.0), rel=0.1)

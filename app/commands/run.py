@@ -50,6 +50,8 @@ def build_simulation(scene, with_cells: bool = False):
               f"without overlap", file=sys.stderr)
     sim = Simulation(model)  # refuses a time step above the stability bound (SceneError: exit 2)
     build_s = time.perf_counter() - t0
+    for warning in sim.warnings:
+        print(f"shatterbox: warning: {warning}", file=sys.stderr)
     if build_s > SLOW_BUILD_S:  # a big wall: say where the wait went
         parts = ", ".join(f"{name} {seconds:.1f} s" for name, seconds in sim.build_phases_s.items() if seconds >= 0.1)
         print(f"shatterbox: {model.n_elements} elements, {model.n_bonds} bonds ready in {build_s:.1f} s ({parts})",

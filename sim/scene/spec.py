@@ -37,7 +37,7 @@ def param(default, unit: str, doc: str, lo=None, hi=None, lo_open=False, choices
 @dataclass
 class WallSpec:
     """A box filled with randomly packed, bonded elements (the paper's wall, section 5; docs/method.md §2)."""
-    size_m: tuple = param((1.0, 1.0, 0.08), "m", "wall width (x), height (y), depth (z); paper: 1.0 x 1.0 x 0.08", lo=0.0, lo_open=True)
+    size_m: tuple = param((1.0, 1.0, 0.08), "m", "wall width (x), height (y), depth (z); paper: 1.0 x 1.0 x 0.08. Under gravity a wall of the default material 0.08 m deep buckles out of its plane above ~2.7 m tall (the build warns: sim.step.equilibrium.self_weight_buckling_height); the height grows as depth^(2/3) and material.bond_stiffness_n_m^(1/3)", lo=0.0, lo_open=True)
     base_center_m: tuple = param((0.0, 0.0, 0.0), "m", "centre of the wall's bottom face; the wall spans y from here upwards")
     elements: int = param(2048, "", "number of elements to pack into the wall; paper: 2048", lo=1, hi=5_000_000)
     element_radius_m: float = param(0.017, "m", "radius r of every element; paper: 0.017", lo=0.0, lo_open=True)

@@ -197,6 +197,52 @@ class StaticSolve:
         return dq[:, :3], dq[:, 3:]
 
 
+# Greenhill's column: a column clamped at its base and free at its top buckles under its own weight
+# q per unit length once q H^3 > 7.837 EI
+GREENHILL_SELF_WEIGHT = 7.837
+
+
+def self_weight_buckling_height(model, u) -> float | None:
+    """The height (m) above which the wall, clamped at its base by its anchors, buckles out of its
+    plane under its own weight; None for a wall that does not sag (no gravity) or has no anchors.
+
+    A column of height H under its own weight shortens by rho g H^2 / (2 E): the static solution's
+    sag (`u`, the top band's against the anchored base's, along gravity) gives the packing's
+    effective modulus E, and Greenhill's column with the wall's depth t as its thickness (bending
+    stiffness E t^3 / 12 and weight rho g t per unit width) gives
+    H_cr = (7.837 E t^2 / (12 rho g))^(1/3) = (7.837 t^2 H^2 / (24 sag))^(1/3): rho and g cancel.
+    The paper's material and depth give 2.76 m (E = 1.2e8 Pa from any wall's sag). Measured
+    (2026-12-17, no ball, 1.5 s after the settle): a 1 x 2 m wall stands (its top sways by < 0.5 mm),
+    a 1 x 3 m wall's top leans 21.6 mm out of its plane and a 1 x 6 m wall's 45.8 mm, both
+    accelerating; the linear static solve knows nothing of it (the weight's lever arm as the wall
+    leans is second order), so a wall past this height still comes out of it looking at rest."""
+    wall, g = model.scene.wall, np.asarray(model.scene.sim.gravity_m_s2, dtype=np.float64)
+    anchored = np.asarray(model.anchor_elem)
+    if wall is None or not len(anchored) or not np.any(g):
+        return None
+    down = g / np.linalg.norm(g)
+    height = model.elem_pos0 @ -down
+    top = height > height.max() - 2.0 * model.elem_radius
+    span = float(height[top].mean() - height[anchored].mean())
+    sag = float((u[top] @ down).mean() - (u[anchored] @ down).mean())
+    if span <= 0.0 or sag <= 0.0:
+        return None
+    depth = float(wall.size_m[2])
+    return (GREENHILL_SELF_WEIGHT * depth ** 2 * span ** 2 / (24.0 * sag)) ** (1.0 / 3.0)
+
+
+def buckling_warning(model) -> str | None:
+    """What to tell a user whose wall is taller than `self_weight_buckling_height` (kept in
+    model.info["buckling_height_m"] by the settle's static solve), else None."""
+    limit, wall = model.info.get("buckling_height_m"), model.scene.wall
+    if limit is None or wall is None or wall.size_m[1] <= limit:
+        return None
+    return (f"the wall is {wall.size_m[1]:.3g} m tall, but a wall of this material {wall.size_m[2]:.3g} m deep buckles out "
+            f"of its plane under its own weight above ~{limit:.2f} m (estimated from its sag): it will lean and "
+            f"topple by itself, without a hit; make it lower or deeper (wall.size_m), or stiffer "
+            f"(material.bond_stiffness_n_m), or turn gravity off (sim.gravity_m_s2 = [0, 0, 0])")
+
+
 def static_equilibrium(model, gravity, rtol: float = EQUILIBRIUM_RTOL, with_contacts: bool = True, log=None):
     """Displacements u (N, 3) and small rotation vectors theta (N, 3) of the loaded wall (StaticSolve)."""
     solve = StaticSolve(model, gravity, rtol, with_contacts, log)

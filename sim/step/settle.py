@@ -68,10 +68,13 @@ def start_from_equilibrium(model: Model, state: State, solver: Solver) -> int:
     on the engine's own forces: the linear solve leaves what is second order in the rotations
     (up to 3e-3 rad on the 10^5 wall: torques of 0.15 N x r on one element in a hundred, which
     rang on for hundreds of settle steps). The step is kept only where it lowers the forces: on a
-    12 m wall (3 x 10^5 elements) it raised their 99th percentile from 0.59 to 15 N. Returns the
+    12 m wall (3 x 10^5 elements) it raised their 99th percentile from 0.59 to 15 N: such a wall is
+    past its self-weight buckling height (sim.step.equilibrium.self_weight_buckling_height, kept in
+    model.info), and the step follows the buckling mode (up to 4.7 cm on a 1 x 6 m wall). Returns the
     steps taken (the two that measured the forces)."""
-    from sim.step.equilibrium import StaticSolve, rotvec_to_quat
+    from sim.step.equilibrium import StaticSolve, rotvec_to_quat, self_weight_buckling_height
     solve = StaticSolve(model, model.scene.sim.gravity_m_s2)
+    model.info["buckling_height_m"] = self_weight_buckling_height(model, solve.u)  # Simulation.warnings
     r = model.elem_radius
 
     def put(u, theta):
