@@ -139,6 +139,8 @@ class Sandbox:
         self._screenshot_due = False
         self._status_written = 0.0
         self._running = True
+        for warning in self.sim.warnings:  # e.g. a wall too tall to stand: shown, the app runs on
+            self.say(warning, seconds=20.0)
 
     # --- messages ---------------------------------------------------------------------------------
     def say(self, text: str, error: bool = False, seconds: float = 6.0):
