@@ -78,10 +78,17 @@ def bonded_stiffness(model) -> bsr_matrix:
     # rows: each element's diagonal block, then one block per bond end (K_ab in row a, K_ba in b)
     row = np.concatenate([np.arange(n), pairs[:, 0], pairs[:, 1]])
     col = np.concatenate([np.arange(n), pairs[:, 1], pairs[:, 0]])
-    order = np.lexsort((col, row))
-    blocks = np.concatenate([_diagonal_blocks(model, kb, kt, axis), off, off.transpose(0, 2, 1)])
+    # each block goes straight to its place in row-major order: concatenating the blocks and then
+    # reordering them was two passes over 4 GB at 10^6 elements, with both copies held at once
+    place = np.empty(len(row), dtype=np.int64)
+    place[np.lexsort((col, row))] = np.arange(len(row))
+    blocks = np.empty((len(row), 6, 6))
+    blocks[place[:n]] = _diagonal_blocks(model, kb, kt, axis)
+    blocks[place[n:n + m]] = off
+    blocks[place[n + m:]] = off.transpose(0, 2, 1)
     del off
-    blocks = blocks[order]
+    indices = np.empty_like(col)
+    indices[place] = col
     indptr = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(np.bincount(row, minlength=n), out=indptr[1:])
-    return bsr_matrix((blocks, col[order], indptr), shape=(6 * n, 6 * n))
+    return bsr_matrix((blocks, indices, indptr), shape=(6 * n, 6 * n))
