@@ -58,7 +58,11 @@ def test_lazy_neighbour_lists_match_rebuilding_every_step():
 def test_bodies_beyond_the_play_region_change_when_lists_are_made_never_a_force():
     """A ball fired from 2.5 m away (outside the play region until it comes within 1 m) still hits
     the wall, and a second one flying away outside it (40 m/s) stops the lists being remade: the same state
-    bit for bit as with no region, with far fewer list builds."""
+    as with no region to rounding (a missed contact would differ by its impulse), with far fewer list
+    builds. Not bit for bit: lists remade at other times hold other non-touching neighbours, which
+    shifts where the touching ones sit in the list, and the compiler's fast-math code may split a
+    contact sum by list position (on an AMD EPYC host one element's torque differed by 1 ulp after
+    3443 steps: 2e-16 m in the positions after 9 frames, 6e-14 of the velocities)."""
     shots = ELASTIC[:4] + ["shots=[{time_s=0, position_m=[0, 0.15, 2.5], velocity_m_s=[0, 0, -20], radius_m=0.06},"
                            " {time_s=0, position_m=[1.5, 0.6, 0], velocity_m_s=[40, 0, 0], radius_m=0.05}]",
                            "sim.precision=\"f64\""]
@@ -68,7 +72,7 @@ def test_bodies_beyond_the_play_region_change_when_lists_are_made_never_a_force(
     assert a["ball_vel"][0][2] > -15.0  # the far shot reached the wall and was slowed by it
     assert np.abs(a["elem_pos"] - region.initial_pos).max() > 1e-3 * region.model.elem_radius
     for name in ("elem_pos", "elem_vel", "elem_quat", "elem_omega", "ball_pos", "ball_vel"):
-        assert np.array_equal(a[name], b[name]), name
+        assert np.abs(a[name] - b[name]).max() <= 1e-9 * np.abs(b[name]).max(), name
     builds, builds_none = region.solver.grid.builds[None], none.solver.grid.builds[None]
     assert builds_none > 300 and builds < 0.5 * builds_none, (builds, builds_none)  # the ball flying off at 40 m/s
 
