@@ -44,7 +44,7 @@ def wall_size(elements: int, height_m: float) -> tuple:
     return (area / height, height, 0.08)
 
 
-def one_size(elements: int, settle_s: float, height_m: float = 0.0) -> dict:
+def one_size(elements: int, settle_s: float, height_m: float = HEIGHT_M) -> dict:
     """Build one wall in this process; its phases, totals and peak memory."""
     from sim import Scene, WallSpec
     from sim.simulation import Simulation
