@@ -207,7 +207,7 @@ def self_weight_buckling_height(model, u) -> float | None:
     plane under its own weight; None for a wall that does not sag (no gravity) or has no anchors.
 
     A column of height H under its own weight shortens by rho g H^2 / (2 E): the static solution's
-    sag (`u`, the top band's against the anchored base's, along gravity) gives the packing's
+    sag (`u`, the top band's against the anchored base's, down y) gives the packing's
     effective modulus E, and Greenhill's column with the wall's depth t as its thickness (bending
     stiffness E t^3 / 12 and weight rho g t per unit width) gives
     H_cr = (7.837 E t^2 / (12 rho g))^(1/3) = (7.837 t^2 H^2 / (24 sag))^(1/3): rho and g cancel.
@@ -216,15 +216,13 @@ def self_weight_buckling_height(model, u) -> float | None:
     a 1 x 3 m wall's top leans 21.6 mm out of its plane and a 1 x 6 m wall's 45.8 mm, both
     accelerating; the linear static solve knows nothing of it (the weight's lever arm as the wall
     leans is second order), so a wall past this height still comes out of it looking at rest."""
-    wall, g = model.scene.wall, np.asarray(model.scene.sim.gravity_m_s2, dtype=np.float64)
-    anchored = np.asarray(model.anchor_elem)
-    if wall is None or not len(anchored) or not np.any(g):
+    wall, anchored = model.scene.wall, np.asarray(model.anchor_elem)
+    if wall is None or not len(anchored):
         return None
-    down = g / np.linalg.norm(g)
-    height = model.elem_pos0 @ -down
+    height = model.elem_pos0[:, 1]  # a wall stands along y (WallSpec); no weight down y, no sag
     top = height > height.max() - 2.0 * model.elem_radius
     span = float(height[top].mean() - height[anchored].mean())
-    sag = float((u[top] @ down).mean() - (u[anchored] @ down).mean())
+    sag = float(u[anchored, 1].mean() - u[top, 1].mean())
     if span <= 0.0 or sag <= 0.0:
         return None
     depth = float(wall.size_m[2])
