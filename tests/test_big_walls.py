@@ -53,6 +53,9 @@ def test_tiled_delaunay_gives_the_same_short_edges_as_one_piece(packed_8k):
     def short(e):
         return e[np.linalg.norm(pos[e[:, 1]] - pos[e[:, 0]], axis=1) <= 4 * R]
     assert np.array_equal(short(whole), short(tiled))
+    # tiles smaller than their halo take their points from tiles two away too
+    small_tiles = tiled_delaunay_edges(pos, halo=20 * R, tile_elements=128)
+    assert np.array_equal(short(whole), short(small_tiles))
     assert len(short(whole)) > 6 * 8192  # ~12 bonds per element: a real network, not an empty one
 
 

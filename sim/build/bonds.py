@@ -13,7 +13,9 @@ import os
 import numpy as np
 from scipy.spatial import Delaunay, QhullError
 
-TILE_ELEMENTS = 4096    # walls above this are tetrahedralised in tiles of about this many (the paper's wall: one piece)
+TILE_ELEMENTS = 4096    # walls above this are tetrahedralised in tiles (the paper's wall: one piece)
+TILE_TARGET = 2048      # elements per tile: 10^5 elements in 2.8 s against 4.5 s with tiles of 4096
+                        # (the same 622,174 bonds as in one piece, which takes 177 s)
 TILE_HALO_RADII = 8.0   # each tile also takes the centres within this x r of it (at least a bond's length)
 
 CRITERIA = ("stretch", "bend", "twist")  # what broke a bond: bond_broken_by codes 1, 2, 3 (0: intact)
@@ -27,9 +29,15 @@ def delaunay_edges(centres: np.ndarray) -> np.ndarray:
         simplices = Delaunay(centres).simplices
     except QhullError:
         return np.zeros((0, 2), dtype=np.int64)
-    corners = [(a, b) for a in range(4) for b in range(a + 1, 4)]
-    edges = np.concatenate([simplices[:, [a, b]] for a, b in corners])
-    return np.unique(np.sort(edges, axis=1), axis=0).astype(np.int64)
+    return _unique_edges(np.sort(simplices, axis=1), len(centres))
+
+
+def _unique_edges(corners: np.ndarray, n: int) -> np.ndarray:
+    """The sorted unique (i < j) edges of tetrahedra whose corners are sorted along each row: each
+    edge as one key i n + j (a 1-D sort: ~10x faster than a unique over rows)."""
+    c = corners.astype(np.int64)
+    keys = np.unique(np.concatenate([c[:, a] * n + c[:, b] for a in range(4) for b in range(a + 1, 4)]))
+    return np.stack([keys // n, keys % n], axis=1)
 
 
 def delaunay_bonds(centres: np.ndarray, radius: float, max_length_factor: float) -> np.ndarray:
@@ -37,52 +45,65 @@ def delaunay_bonds(centres: np.ndarray, radius: float, max_length_factor: float)
     Walls of more than TILE_ELEMENTS elements are tetrahedralised in tiles (`tiled_delaunay_edges`)."""
     max_length = max_length_factor * 2.0 * radius
     if len(centres) > TILE_ELEMENTS:
-        edges = tiled_delaunay_edges(centres, halo=max(TILE_HALO_RADII * radius, max_length))
+        edges = tiled_delaunay_edges(centres, halo=max(TILE_HALO_RADII * radius, max_length), tile_elements=TILE_TARGET)
     else:
         edges = delaunay_edges(centres)
     length = np.linalg.norm(centres[edges[:, 1]] - centres[edges[:, 0]], axis=1)
     return edges[length <= max_length]
 
 
-def tiled_delaunay_edges(centres: np.ndarray, halo: float, tile_elements: int = TILE_ELEMENTS) -> np.ndarray:
-    """The Delaunay edges of a big point set, tile by tile: qhull's time grows as n^1.8 on a thin
-    wall (10^5 elements: 112 s in one piece), so the wall's two long axes are cut into tiles of about
-    `tile_elements`, each tetrahedralised with the points within `halo` around it, and each tile
-    keeps the edges whose midpoint it owns.
+def tiled_delaunay_edges(centres: np.ndarray, halo: float, tile_elements: int = TILE_TARGET) -> np.ndarray:
+    """The Delaunay edges of a big point set, tile by tile: qhull's time per point grows with the
+    count (a wall's 1000 points: 22 us each, 4000: 38, 16,000: 130), so the wall's two long axes are
+    cut into tiles of about `tile_elements`, each tetrahedralised with the points within `halo`
+    around it, and each tile keeps the edges whose midpoint it owns.
 
     Exact for every edge whose empty spheres lie within the halo: an edge of the whole set's
     tetrahedralisation is an edge of any subset's holding both ends (an empty sphere stays empty),
     and a subset's extra edges need a sphere reaching past the halo, which a dense packing's short
-    edges never have (a 2 x 10^4 wall: the same 122,410 bonds as in one piece). Tiles run on every
-    core (1.3x faster on 2 cores at 2 x 10^4 elements: the numpy parts hold the GIL); the result does
-    not depend on their order. Returns (E, 2), i < j, sorted."""
+    edges never have (tests/test_build.py compares with one piece). Each tile's points come from
+    its own and its neighbours' buckets (no pass over the whole wall per tile). Tiles run on every
+    core (qhull releases the GIL); the result does not depend on their order. Returns (E, 2),
+    i < j, sorted."""
     pts = np.asarray(centres, dtype=np.float64)
+    n = len(pts)
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     axes = np.argsort(hi - lo)[::-1][:2]  # the wall's width and height, not its thin depth
     extent = np.maximum((hi - lo)[axes], 1e-12)
-    tiles_wanted = max(1.0, len(pts) / tile_elements)
+    tiles_wanted = max(1.0, n / tile_elements)
     aspect = extent[0] / extent[1]
     counts = np.maximum(1, np.round([np.sqrt(tiles_wanted * aspect), np.sqrt(tiles_wanted / aspect)])).astype(np.int64)
     size = extent / counts
-    owner = np.minimum(((pts[:, axes] - lo[axes]) / size).astype(np.int64), counts - 1)  # (N, 2)
+    plane = pts[:, axes]
+    owner = np.minimum(((plane - lo[axes]) / size).astype(np.int64), counts - 1)  # (N, 2)
+    bucket = owner[:, 0] * counts[1] + owner[:, 1]
+    order = np.argsort(bucket, kind="stable")
+    starts = np.searchsorted(bucket[order], np.arange(counts[0] * counts[1] + 1))
+    reach = np.ceil(halo / size).astype(np.int64)  # neighbouring tiles a halo can reach into
 
     def tile(ix, iy):
         core_lo = lo[axes] + size * (ix, iy)
-        near = np.all((pts[:, axes] >= core_lo - halo) & (pts[:, axes] <= core_lo + size + halo), axis=1)
-        index = np.flatnonzero(near)
+        index = np.concatenate([order[starts[jx * counts[1] + jy]:starts[jx * counts[1] + jy + 1]]
+                                for jx in range(max(0, ix - reach[0]), min(counts[0], ix + reach[0] + 1))
+                                for jy in range(max(0, iy - reach[1]), min(counts[1], iy + reach[1] + 1))])
+        index = np.sort(index[np.all((plane[index] >= core_lo - halo) & (plane[index] <= core_lo + size + halo), axis=1)])
         if len(index) < 5:
             return np.zeros((0, 2), dtype=np.int64)
         edges = index[delaunay_edges(pts[index])]
-        mid = 0.5 * (pts[edges[:, 0]][:, axes] + pts[edges[:, 1]][:, axes])
+        mid = 0.5 * (plane[edges[:, 0]] + plane[edges[:, 1]])
         mine = np.all(np.minimum(((mid - lo[axes]) / size).astype(np.int64), counts - 1) == (ix, iy), axis=1)
         return edges[mine]
 
     from concurrent.futures import ThreadPoolExecutor
-    jobs = [(ix, iy) for ix in range(counts[0]) for iy in range(counts[1]) if np.any(np.all(owner == (ix, iy), axis=1))]
+    jobs = [(ix, iy) for ix in range(counts[0]) for iy in range(counts[1])
+            if starts[ix * counts[1] + iy + 1] > starts[ix * counts[1] + iy]]
     with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
         parts = list(pool.map(lambda job: tile(*job), jobs))
-    edges = np.concatenate(parts) if parts else np.zeros((0, 2), dtype=np.int64)
-    return np.unique(np.sort(edges, axis=1), axis=0).astype(np.int64)
+    if not parts:
+        return np.zeros((0, 2), dtype=np.int64)
+    edges = np.concatenate(parts)
+    keys = np.unique(edges[:, 0] * n + edges[:, 1])  # index is sorted, so each edge is already i < j
+    return np.stack([keys // n, keys % n], axis=1)
 
 
 def bond_adjacency(pairs: np.ndarray, n_elements: int):
