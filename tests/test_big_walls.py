@@ -316,3 +316,67 @@ def test_a_wall_taller_than_its_self_weight_buckling_height_is_told_so(tall_mode
     assert "3.2 m tall" in message and "wall.size_m" in message and "material.bond_stiffness_n_m" in message
     _, soft = _buckling_height((0.3, 1.0, 0.08), bond_stiffness_n_m=2.0e5)
     assert soft / paper == pytest.approx(0.2 ** (1.0 / 3.0), rel=0.1)
+
+
+def _on_cpu():
+    from sim.step.runtime import current_arch, init_taichi
+    if current_arch() != "x64":
+        init_taichi("cpu")
+
+
+def test_the_parallel_sweeps_are_a_sequential_gauss_seidel_in_their_own_order(tall_model):
+    """The static solve's sweeps on every core (sim/step/equilibrium_kernels.py): no part reads
+    another's rows, a forward sweep is Gauss-Seidel row by row in `rows` order and a backward one
+    in the reverse order, and the product is K x."""
+    from sim.step.equilibrium import scaled_system
+    from sim.step.equilibrium_kernels import BlockSweeps
+    _on_cpu()
+    model = tall_model
+    model._stiffness = None
+    scaled = scaled_system(model, model.scene.sim.gravity_m_s2)[0]
+    sweeps = BlockSweeps(scaled)
+    n = model.n_elements
+    part = np.full(n, -1)
+    for p in range(sweeps.parts):
+        part[sweeps.rows[sweeps.bounds[p]:sweeps.bounds[p + 1]]] = p
+    row_of_block = np.repeat(np.arange(n), np.diff(scaled.indptr))
+    mine, theirs = part[row_of_block], part[scaled.indices]
+    assert np.all((mine < 0) | (theirs < 0) | (mine == theirs))  # the separator (-1) is between them
+    assert sweeps.parts == 4 and 0 < sweeps.separator < n // 4
+    assert np.array_equal(np.sort(sweeps.rows), np.arange(n))
+
+    rng = np.random.default_rng(1)
+    b, start = rng.standard_normal(6 * n), rng.standard_normal(6 * n)
+    dinv = np.linalg.inv(scaled.data[sweeps.diagonal])
+
+    def gauss_seidel(order):
+        x, rhs = start.copy().reshape(n, 6), b.reshape(n, 6)
+        for i in order:
+            r = rhs[i].copy()
+            for e in range(scaled.indptr[i], scaled.indptr[i + 1]):
+                if scaled.indices[e] != i:
+                    r -= scaled.data[e] @ x[scaled.indices[e]]
+            x[i] = dinv[i] @ r
+        return x.ravel()
+
+    for sweep, order in ((sweeps.forward, sweeps.rows), (sweeps.backward, sweeps.rows[::-1])):
+        x = start.copy()
+        sweep(x, b)
+        expected = gauss_seidel(order)
+        assert np.abs(x - expected).max() < 1e-12 * np.abs(expected).max()
+    product = scaled @ start
+    assert np.abs(sweeps.product(start) - product).max() < 1e-12 * np.abs(product).max()
+
+
+def test_the_static_solve_on_every_core_gives_the_one_core_solution_and_the_same_bits_twice(tall_model, monkeypatch):
+    import sim.step.equilibrium_kernels as kernels
+    from sim.step.equilibrium import StaticSolve
+    _on_cpu()
+    model, g = tall_model, tall_model.scene.sim.gravity_m_s2
+    twice = [StaticSolve(model, g) for _ in range(2)]
+    assert np.array_equal(twice[0].u, twice[1].u) and np.array_equal(twice[0].theta, twice[1].theta)
+    parallel = StaticSolve(model, g, rtol=1e-9, with_contacts=False).u
+    monkeypatch.setattr(kernels, "available", lambda: False)  # pyamg's sweeps, scipy's product
+    serial = StaticSolve(model, g, rtol=1e-9, with_contacts=False).u
+    assert np.abs(parallel - serial).max() < 1e-6 * np.abs(serial).max()
+    assert not np.array_equal(parallel, serial)  # the two really are different code

@@ -97,10 +97,11 @@ PREDICT_RTOL = 0.3
 ACTIVE_SET_CHANGED, ACTIVE_SET_ROUNDS = 0.05, 4
 
 
-def v_cycle(hierarchy):
+def v_cycle(hierarchy, sweeps=None):
     """pyamg's V-cycle as a preconditioner, without `aspreconditioner`'s wrapper: that calls
     `solve`, which takes two residual norms per cycle (two more products with K: a quarter of each
-    CG iteration on the 10^5 wall)."""
+    CG iteration on the 10^5 wall). `sweeps` (sim/step/equilibrium_kernels.py): the finest level's
+    smoothing and product on every core, instead of pyamg's and scipy's on one."""
     from scipy.sparse.linalg import LinearOperator
     levels = hierarchy.levels
 
@@ -109,6 +110,11 @@ def v_cycle(hierarchy):
             return hierarchy.coarse_solver(levels[level].A, b)
         lv = levels[level]
         x = np.zeros_like(b)
+        if level == 0 and sweeps is not None:
+            sweeps.forward(x, b)
+            x += lv.P @ cycle(level + 1, lv.R @ (b - sweeps.product(x)))
+            sweeps.backward(x, b)
+            return x
         lv.presmoother(lv.A, x, b)
         x += lv.P @ cycle(level + 1, lv.R @ (b - lv.A @ x))
         lv.postsmoother(lv.A, x, b)
@@ -117,22 +123,28 @@ def v_cycle(hierarchy):
     return LinearOperator(levels[0].A.shape, matvec=lambda b: cycle(0, np.ravel(b)), dtype=levels[0].A.dtype)
 
 
-def _hierarchy(scaled, modes, n_elements):
+def _hierarchy(scaled, modes, n_elements, sweeps=None):
     """A multigrid hierarchy of the scaled system as it is now. pyamg caches the block diagonal's
     inverse on the matrix object it is given: a fresh object over the same arrays, so a later
-    hierarchy sees a changed K."""
+    hierarchy sees a changed K. With `sweeps`, pyamg does not smooth the finest level (they do)."""
     import pyamg
     from scipy.sparse import bsr_matrix
     matrix = bsr_matrix((scaled.data, scaled.indices, scaled.indptr), shape=scaled.shape, copy=False)
-    return pyamg.smoothed_aggregation_solver(matrix, B=modes, **coarse_options(n_elements), **AMG_OPTIONS)
+    options = dict(AMG_OPTIONS)
+    if sweeps is not None:
+        sweeps.refresh()
+        options.update(presmoother=[None, AMG_OPTIONS["presmoother"]], postsmoother=[None, AMG_OPTIONS["postsmoother"]])
+    return pyamg.smoothed_aggregation_solver(matrix, B=modes, **coarse_options(n_elements), **options)
 
 
-def _solve(scaled, hierarchy, rhs, start, rtol, maxiter: int = 2000, strict: bool = True):
-    """CG on the scaled system from `start`, preconditioned by the hierarchy's V-cycle; `strict`:
-    not reaching `rtol` is an error."""
+def _solve(scaled, hierarchy, rhs, start, rtol, maxiter: int = 2000, strict: bool = True, sweeps=None):
+    """CG on the scaled system from `start`, preconditioned by the hierarchy's V-cycle (`sweeps`:
+    see `v_cycle`); `strict`: not reaching `rtol` is an error."""
     import pyamg
+    from scipy.sparse.linalg import LinearOperator
     residuals = []
-    q, _ = pyamg.krylov.cg(scaled, rhs, x0=start, tol=rtol, maxiter=maxiter, M=v_cycle(hierarchy), residuals=residuals)
+    system = scaled if sweeps is None else LinearOperator(scaled.shape, matvec=sweeps.product, dtype=np.float64)
+    q, _ = pyamg.krylov.cg(system, rhs, x0=start, tol=rtol, maxiter=maxiter, M=v_cycle(hierarchy, sweeps), residuals=residuals)
     if strict and residuals[-1] > 10.0 * rtol * np.linalg.norm(rhs):
         raise RuntimeError(f"static equilibrium: multigrid CG did not converge (residual {residuals[-1] / np.linalg.norm(rhs):.2g})")
     return q, len(residuals) - 1
@@ -145,6 +157,13 @@ CORRECTION_RTOL = 0.1
 # forces' f32 rounding, which no step removes, can keep the residual's norm up (10^6 wall: above
 # its start after 13 iterations)
 CORRECTION_MAXITER = 10
+
+
+def parallel_sweeps(scaled):
+    """The finest level's sweeps and products on Taichi's CPU threads
+    (sim/step/equilibrium_kernels.py), or None where Taichi is not running on a CPU."""
+    from sim.step import equilibrium_kernels
+    return equilibrium_kernels.BlockSweeps(scaled) if equilibrium_kernels.available() else None
 
 
 class StaticSolve:
@@ -164,15 +183,16 @@ class StaticSolve:
         n = self.n_elements = model.n_elements
         scaled, scale, rhs, modes = scaled_system(model, gravity)
         springs = ContactSprings(model, scaled, scale) if with_contacts else None
+        sweeps = parallel_sweeps(scaled)
         q = None
         with one_blas_thread():
             for round_ in range(ACTIVE_SET_ROUNDS + 1):
                 # a new hierarchy each round: the last one, with the springs changed under it, took
                 # 33 iterations where a fresh one took 12 (10^5 wall, 4 % of the springs changed)
-                hierarchy = _hierarchy(scaled, modes, n)
+                hierarchy = _hierarchy(scaled, modes, n, sweeps)
                 load = rhs if springs is None else rhs + springs.load()
                 tol = PREDICT_RTOL if springs is not None and round_ == 0 else rtol
-                q, iterations = _solve(scaled, hierarchy, load, q, tol)
+                q, iterations = _solve(scaled, hierarchy, load, q, tol, sweeps=sweeps)
                 if springs is None:
                     break
                 pressed = springs.pressed((q * scale).reshape(n, 6)[:, :3])
@@ -182,7 +202,7 @@ class StaticSolve:
                 if round_ == ACTIVE_SET_ROUNDS or (round_ and changed <= ACTIVE_SET_CHANGED * springs.count):
                     break  # K stays the one solved, which the hierarchy and a correction need
                 springs.update(scaled, *pressed)
-        self._scaled, self._scale, self._hierarchy = scaled, scale, hierarchy
+        self._scaled, self._scale, self._hierarchy, self._sweeps = scaled, scale, hierarchy, sweeps
         q = (q * scale).reshape(n, 6)
         self.u, self.theta = q[:, :3], q[:, 3:]
 
@@ -192,7 +212,8 @@ class StaticSolve:
         order: one Newton step, K dq = residual, on the last system and hierarchy."""
         residual = np.concatenate([force, torque], axis=1).ravel() * self._scale
         with one_blas_thread():
-            x, _ = _solve(self._scaled, self._hierarchy, residual, None, rtol, CORRECTION_MAXITER, strict=False)
+            x, _ = _solve(self._scaled, self._hierarchy, residual, None, rtol, CORRECTION_MAXITER, strict=False,
+                          sweeps=self._sweeps)
         dq = (x * self._scale).reshape(self.n_elements, 6)
         return dq[:, :3], dq[:, 3:]
 

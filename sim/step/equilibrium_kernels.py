@@ -1,0 +1,149 @@
+"""The static solve's two hot operations on every CPU core: block Gauss-Seidel sweeps and the
+product with K, as Taichi kernels on the numpy arrays themselves (no copy; the kernels take them
+as ndarrays, so they compile once per process, whatever the wall's size).
+
+pyamg's block Gauss-Seidel and scipy's block-sparse product run on one core, and were most of a
+CG iteration (10^5 wall: two sweeps of 40 ms and two products of 30 ms in ~280 ms).
+
+A sweep splits the rows into `parts` contiguous ranges; elements are in spatial order
+(sim/build/packing.spatial_order), so a range is one stretch of wall. The rows coupled to another
+part (those along the cuts) form a separator, swept alone after the parts (forward) or before them
+(backward). A part's other rows read only their own part and the separator, which nobody writes
+meanwhile, so a sweep is exactly a sequential Gauss-Seidel sweep in the order (part 0, part 1, ...,
+separator), whatever the threads' timing: deterministic, and forward then backward is a symmetric
+smoother, as CG's preconditioner must be.
+"""
+
+import numpy as np
+import taichi as ti
+
+# Taichi splits a CPU range loop into blocks of at least 512 iterations, one block per thread:
+# iteration p x 512 is part p's sweep (sim/step/solver.py's frame loop does the same)
+PART_STRIDE = 512
+# rows are split into this many parts whatever the machine's cores, so a wall's equilibrium is the
+# same bit for bit on any of them (10^5 wall, 2 cores: the separator is 2043 of 10^5 rows at 4
+# parts, and a forward sweep takes ~20 ms at 2 or 4 parts against 38 ms on one core)
+SWEEP_PARTS = 4
+B = 6  # a block's size: each element's translation and rotation
+
+index_array = ti.types.ndarray(dtype=ti.i32, ndim=1)
+blocks_array = ti.types.ndarray(dtype=ti.f64, ndim=3)
+vector_array = ti.types.ndarray(dtype=ti.f64, ndim=2)
+
+
+@ti.func
+def _relax_row(i, indptr: ti.template(), indices: ti.template(), data: ti.template(), dinv: ti.template(),
+               x: ti.template(), b: ti.template(), reverse: ti.template()):
+    """x_i = D_i^-1 (b_i - sum over j != i of K_ij x_j)."""
+    r = ti.Vector([b[i, c] for c in ti.static(range(B))], dt=ti.f64)
+    first, count = indptr[i], indptr[i + 1] - indptr[i]
+    for k in range(count):
+        # a backward sweep reads the row's blocks backward too: one descending stream through K,
+        # which the memory prefetcher follows (rows backward, blocks forward: 2x slower)
+        e = first + k
+        if ti.static(reverse):
+            e = first + count - 1 - k
+        j = indices[e]
+        if j != i:
+            for c in ti.static(range(B)):
+                for d in ti.static(range(B)):
+                    r[c] -= data[e, c, d] * x[j, d]
+    for c in ti.static(range(B)):
+        s = ti.f64(0.0)
+        for d in ti.static(range(B)):
+            s += dinv[i, c, d] * r[d]
+        x[i, c] = s
+
+
+@ti.kernel
+def _forward(indptr: index_array, indices: index_array, data: blocks_array, dinv: blocks_array,
+             x: vector_array, b: vector_array, rows: index_array, bounds: index_array, parts: ti.i32):
+    for slot in range(parts * PART_STRIDE):
+        if slot % PART_STRIDE == 0:
+            p = slot // PART_STRIDE
+            for k in range(bounds[p], bounds[p + 1]):
+                _relax_row(rows[k], indptr, indices, data, dinv, x, b, False)
+    ti.loop_config(serialize=True)
+    for k in range(bounds[parts], bounds[parts + 1]):  # the separator, after every part
+        _relax_row(rows[k], indptr, indices, data, dinv, x, b, False)
+
+
+@ti.kernel
+def _backward(indptr: index_array, indices: index_array, data: blocks_array, dinv: blocks_array,
+              x: vector_array, b: vector_array, rows: index_array, bounds: index_array, parts: ti.i32):
+    ti.loop_config(serialize=True)
+    for k in range(bounds[parts + 1] - bounds[parts]):  # the separator first, in reverse
+        _relax_row(rows[bounds[parts + 1] - 1 - k], indptr, indices, data, dinv, x, b, True)
+    for slot in range(parts * PART_STRIDE):
+        if slot % PART_STRIDE == 0:
+            p = slot // PART_STRIDE
+            for k in range(bounds[p + 1] - bounds[p]):
+                _relax_row(rows[bounds[p + 1] - 1 - k], indptr, indices, data, dinv, x, b, True)
+
+
+@ti.kernel
+def _product(indptr: index_array, indices: index_array, data: blocks_array, x: vector_array, y: vector_array):
+    for i in range(y.shape[0]):
+        acc = ti.Vector([0.0] * B, dt=ti.f64)
+        for e in range(indptr[i], indptr[i + 1]):
+            j = indices[e]
+            for c in ti.static(range(B)):
+                for d in ti.static(range(B)):
+                    acc[c] += data[e, c, d] * x[j, d]
+        for c in ti.static(range(B)):
+            y[i, c] = acc[c]
+
+
+def available() -> bool:
+    """Whether Taichi runs on a CPU here (on a GPU every call would copy K to the device)."""
+    from sim.step.runtime import current_arch
+    return current_arch() in ("x64", "arm64")
+
+
+class BlockSweeps:
+    """Gauss-Seidel sweeps and products with a 6 x 6 block-sparse `matrix` (scipy BSR, float64),
+    read in place: changes to its data are seen, after `refresh` for the sweeps' block diagonal."""
+
+    def __init__(self, matrix, parts: int = SWEEP_PARTS):
+        n = matrix.shape[0] // B
+        self.n, self.parts = n, max(1, int(parts))
+        self.indptr = matrix.indptr.astype(np.int32)
+        self.indices = matrix.indices.astype(np.int32)
+        self.data = matrix.data  # (blocks, 6, 6), the matrix's own array
+        row = np.repeat(np.arange(n, dtype=np.int32), np.diff(self.indptr))
+        self.diagonal = np.flatnonzero(row == self.indices)  # each row's own block, in row order
+        cuts = np.linspace(0, n, self.parts + 1).astype(np.int64)
+        part = np.searchsorted(cuts, np.arange(n), side="right") - 1
+        coupled = np.zeros(n, dtype=bool)
+        coupled[row[part[row] != part[self.indices]]] = True
+        rows = [np.flatnonzero(~coupled[cuts[p]:cuts[p + 1]]) + cuts[p] for p in range(self.parts)]
+        rows.append(np.flatnonzero(coupled))  # the separator
+        self.rows = np.concatenate(rows).astype(np.int32)
+        self.bounds = np.concatenate([[0], np.cumsum([len(r) for r in rows])]).astype(np.int32)
+        self.separator = len(rows[-1])
+        self.dinv = None
+        self.refresh()
+
+    def refresh(self):
+        """Take the block diagonal's inverse again (after the matrix's data changed)."""
+        self.dinv = np.ascontiguousarray(np.linalg.inv(self.data[self.diagonal]))
+
+    def _vectors(self, *vectors):
+        return [v.reshape(self.n, B) for v in vectors]
+
+    def forward(self, x, b):
+        """One forward sweep on K x = b, in place on x (flat, float64)."""
+        xv, bv = self._vectors(x, b)
+        _forward(self.indptr, self.indices, self.data, self.dinv, xv, bv, self.rows, self.bounds, self.parts)
+
+    def backward(self, x, b):
+        """One backward sweep (the forward one's steps in reverse order), in place on x."""
+        xv, bv = self._vectors(x, b)
+        _backward(self.indptr, self.indices, self.data, self.dinv, xv, bv, self.rows, self.bounds, self.parts)
+
+    def product(self, x):
+        """K x (flat float64 vectors)."""
+        x = np.ascontiguousarray(x, dtype=np.float64).reshape(self.n, B)
+        y = np.empty_like(x)
+        _product(self.indptr, self.indices, self.data, x, y)
+        return y.reshape(-1)
