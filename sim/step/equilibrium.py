@@ -7,7 +7,8 @@ bonds', twists' and anchors' stiffness (sim/build/stiffness.py), f the elements'
 contacts the sag presses together and the floor under the bottom band join it as compression-only
 springs (sim/step/equilibrium_contacts.py). K is symmetric positive definite. What the
 linearisation leaves (second order in the rotations) the settle removes with one Newton step on the
-engine's own forces (`StaticSolve.correction`, sim/step/settle.py).
+engine's own forces (`StaticSolve.correction`, sim/step/settle.py). The multigrid's finest level
+is smoothed, and multiplied by K, on every core (sim/step/equilibrium_kernels.py).
 """
 from __future__ import annotations
 
