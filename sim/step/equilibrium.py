@@ -19,10 +19,14 @@ from sim.build.pages import small_pages
 
 
 # the coarsest multigrid level keeps up to 1/16 of the elements as aggregates (6 dof each), at
-# least 600 and at most 6000, and is solved directly: a large coarse level costs one sparse
+# least 600 and at most 64000, and is solved directly: a large coarse level costs one sparse
 # factorisation but saves CG iterations (10^5 elements: 2 levels, 24 iterations to 1e-10, against
-# 65 with 3 levels and a 1128-unknown coarse level)
-COARSE_FRACTION, COARSE_MIN, COARSE_MAX = 1.0 / 16.0, 600, 6000
+# 65 with 3 levels and a 1128-unknown coarse level). Aggregates hold ~20 elements, so walls up to
+# ~10^6 elements get two levels: at most 6000 gave the 10^6 wall (244 x 2 m) three and 10 + 32 CG
+# iterations and 10 in the Newton step, 64000 gives 6 + 9 and 4 (equilibrium 159 -> 110 s; the
+# 50,000-aggregate coarse level's factor adds ~0.8 GB: peak 11.1 GiB); 3 x 10^5: 10 + 31 -> 6 + 9.
+# Two or four level-1 sweeps on three levels did not do it (28 and 26 for the 31)
+COARSE_FRACTION, COARSE_MIN, COARSE_MAX = 1.0 / 16.0, 600, 64000
 # Plain (unsmoothed) aggregation with the rigid modes as they are, one forward block Gauss-Seidel
 # sweep before the coarse solve and one backward after (a symmetric V-cycle, as CG needs). On the
 # 10^5 wall, against pyamg's defaults (smoothed prolongation, candidates improved by relaxation,
