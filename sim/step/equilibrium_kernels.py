@@ -106,6 +106,9 @@ class BlockSweeps:
 
     def __init__(self, matrix, parts: int = SWEEP_PARTS):
         n = matrix.shape[0] // B
+        if matrix.blocksize != (B, B) or matrix.data.dtype != np.float64 or not matrix.data.flags.c_contiguous \
+                or len(matrix.indices) >= 2 ** 31:
+            raise ValueError("BlockSweeps takes a contiguous float64 BSR matrix of 6 x 6 blocks, fewer than 2^31 of them")
         self.n, self.parts = n, max(1, int(parts))
         self.indptr = matrix.indptr.astype(np.int32)
         self.indices = matrix.indices.astype(np.int32)
@@ -128,8 +131,10 @@ class BlockSweeps:
         """Take the block diagonal's inverse again (after the matrix's data changed)."""
         self.dinv = np.ascontiguousarray(np.linalg.inv(self.data[self.diagonal]))
 
-    def _vectors(self, *vectors):
-        return [v.reshape(self.n, B) for v in vectors]
+    def _vectors(self, x, b):
+        if not (x.flags.c_contiguous and x.dtype == np.float64):  # a reshaped copy would lose the sweep
+            raise ValueError("a sweep updates x in place: it must be a contiguous float64 array")
+        return x.reshape(self.n, B), np.ascontiguousarray(b, dtype=np.float64).reshape(self.n, B)
 
     def forward(self, x, b):
         """One forward sweep on K x = b, in place on x (flat, float64)."""
