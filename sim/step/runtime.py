@@ -7,6 +7,11 @@ import taichi as ti
 
 ARCHES = {"cpu": "cpu", "gpu": "gpu", "cuda": "cuda", "vulkan": "vulkan", "metal": "metal"}
 PRECISIONS = {"f32": ti.f32, "f64": ti.f64}
+# Taichi's compiled-kernel cache on disk: kernels are compiled per structure (element count, bond
+# capacity, switches: sim/step/workspace.py), and Taichi's default 100 MB held few of them: at 101 MB
+# its least-recently-used cleaning had dropped a 10^5 wall built the session before, whose first
+# step then compiled again (19 s of compiling on a 2-core machine)
+OFFLINE_CACHE_BYTES = 1 << 30
 
 
 def current_arch() -> str | None:
@@ -37,7 +42,7 @@ def init_taichi(arch: str = "cpu", precision: str = "f32", *, force: bool = Fals
     # this process may use (Taichi counts the machine's, which a container's quota may not give)
     options = {"cpu_max_num_threads": env_threads("SHATTERBOX_CPU_THREADS") or usable_cpu_count()}
     ti.init(arch=getattr(ti, ARCHES[arch]), default_fp=fp, default_ip=ti.i32, random_seed=0,
-            offline_cache=True, log_level=ti.WARN, **options)
+            offline_cache=True, offline_cache_max_size_of_files=OFFLINE_CACHE_BYTES, log_level=ti.WARN, **options)
     return current_arch()
 
 
