@@ -33,10 +33,17 @@ def delaunay_edges(centres: np.ndarray) -> np.ndarray:
 
 
 def _unique_edges(corners: np.ndarray, n: int) -> np.ndarray:
-    """The sorted unique (i < j) edges of tetrahedra whose corners are sorted along each row: each
-    edge as one key i n + j (a 1-D sort: ~10x faster than a unique over rows)."""
+    """The sorted unique (i < j) edges of tetrahedra whose corners are sorted along each row."""
     c = corners.astype(np.int64)
-    keys = np.unique(np.concatenate([c[:, a] * n + c[:, b] for a in range(4) for b in range(a + 1, 4)]))
+    corner_pairs = [(a, b) for a in range(4) for b in range(a + 1, 4)]
+    return _unique_pairs(np.concatenate([c[:, a] for a, _ in corner_pairs]),
+                         np.concatenate([c[:, b] for _, b in corner_pairs]), n)
+
+
+def _unique_pairs(first: np.ndarray, second: np.ndarray, n: int) -> np.ndarray:
+    """The sorted unique pairs (first[k], second[k]) of indices below n, shape (E, 2): each pair as
+    one key i n + j (a 1-D sort: ~10x faster than a unique over rows)."""
+    keys = np.unique(first.astype(np.int64) * n + second)
     return np.stack([keys // n, keys % n], axis=1)
 
 
@@ -61,7 +68,7 @@ def tiled_delaunay_edges(centres: np.ndarray, halo: float, tile_elements: int = 
     Exact for every edge whose empty spheres lie within the halo: an edge of the whole set's
     tetrahedralisation is an edge of any subset's holding both ends (an empty sphere stays empty),
     and a subset's extra edges need a sphere reaching past the halo, which a dense packing's short
-    edges never have (tests/test_build.py compares with one piece). Each tile's points come from
+    edges never have (tests/test_big_walls.py compares with one piece). Each tile's points come from
     its own and its neighbours' buckets (no pass over the whole wall per tile). Tiles run on every
     core (qhull releases the GIL); the result does not depend on their order. Returns (E, 2),
     i < j, sorted."""
@@ -102,8 +109,7 @@ def tiled_delaunay_edges(centres: np.ndarray, halo: float, tile_elements: int = 
     if not parts:
         return np.zeros((0, 2), dtype=np.int64)
     edges = np.concatenate(parts)
-    keys = np.unique(edges[:, 0] * n + edges[:, 1])  # index is sorted, so each edge is already i < j
-    return np.stack([keys // n, keys % n], axis=1)
+    return _unique_pairs(edges[:, 0], edges[:, 1], n)  # index is sorted: each edge is already i < j
 
 
 def bond_adjacency(pairs: np.ndarray, n_elements: int):
