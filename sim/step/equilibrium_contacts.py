@@ -29,7 +29,7 @@ from sim.build.stiffness import sum_per_element
 CANDIDATE_SLACK = 0.01
 
 
-def _block_positions(matrix, rows, cols):
+def block_positions(matrix, rows, cols):
     """Indices into a BSR matrix's blocks of the blocks (rows[k], cols[k]); -1 where absent."""
     n = matrix.shape[0] // matrix.blocksize[0]
     row_of = np.repeat(np.arange(n, dtype=np.int64), np.diff(matrix.indptr))
@@ -54,11 +54,11 @@ class ContactSprings:
         near = dist < 2.0 * r * (1.0 + CANDIDATE_SLACK)
         self.pairs, self.axis, self.gap0 = pairs[near], d[near] / dist[near, None], dist[near] - 2.0 * r
         a, b = self.pairs[:, 0], self.pairs[:, 1]
-        self.at_ab, self.at_ba = _block_positions(matrix, a, b), _block_positions(matrix, b, a)
+        self.at_ab, self.at_ba = block_positions(matrix, a, b), block_positions(matrix, b, a)
         in_pattern = (self.at_ab >= 0) & (self.at_ba >= 0)  # always, for bonds; kept for safety
         self.pairs, self.axis, self.gap0 = self.pairs[in_pattern], self.axis[in_pattern], self.gap0[in_pattern]
         self.at_ab, self.at_ba = self.at_ab[in_pattern], self.at_ba[in_pattern]
-        self.at_diag = _block_positions(matrix, np.arange(n), np.arange(n))
+        self.at_diag = block_positions(matrix, np.arange(n), np.arange(n))
         self.k_floor = floor.stiffness_n_m if floor.enabled else 0.0
         height = x0[:, 1] - floor.height_m
         self.floor_elem = np.flatnonzero(height < r * (1.0 + CANDIDATE_SLACK)) if floor.enabled else np.zeros(0, np.int64)

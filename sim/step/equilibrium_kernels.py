@@ -113,8 +113,9 @@ class BlockSweeps:
         self.indptr = matrix.indptr.astype(np.int32)
         self.indices = matrix.indices.astype(np.int32)
         self.data = matrix.data  # (blocks, 6, 6), the matrix's own array
+        from sim.step.equilibrium_contacts import block_positions
+        self.diagonal = block_positions(matrix, np.arange(n), np.arange(n))  # each row's own block
         row = np.repeat(np.arange(n, dtype=np.int32), np.diff(self.indptr))
-        self.diagonal = np.flatnonzero(row == self.indices)  # each row's own block, in row order
         cuts = np.linspace(0, n, self.parts + 1).astype(np.int64)
         part = np.searchsorted(cuts, np.arange(n), side="right") - 1
         coupled = np.zeros(n, dtype=bool)
