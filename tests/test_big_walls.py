@@ -1,11 +1,12 @@
 """What makes big walls build fast gives the same answers: tiled Delaunay, stratified packing, the
 block stiffness matrix, the multigrid equilibrium and the streamed trajectory."""
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
-from sim.build.bonds import delaunay_edges, tiled_delaunay_edges
+from sim.build.bonds import bond_adjacency, delaunay_edges, tiled_delaunay_edges
 from sim.build.model import build_model
 from sim.build.packing import pack_box
 from sim.build.stiffness import bonded_stiffness, skew
@@ -64,11 +65,15 @@ def small_model():
                        with_cells=False)
 
 
-def test_block_stiffness_equals_the_bonds_energy_hessian():
-    """x^T K x = sum of k |J x|^2 + k_t (twist)^2 + anchors k |u|^2, for random x."""
+@pytest.mark.parametrize("on_cpu_kernel", [False, True], ids=["numpy", "taichi"])
+def test_block_stiffness_equals_the_bonds_energy_hessian(on_cpu_kernel):
+    """x^T K x = sum of k |J x|^2 + k_t (twist)^2 + anchors k |u|^2, for random x, from numpy's
+    assembly and from the Taichi kernel's (sim/build/stiffness_kernels.py)."""
     model = small_model()
     mat = model.scene.material
-    K = bonded_stiffness(model)
+    if on_cpu_kernel:
+        _on_cpu()
+    K = bonded_stiffness(model, on_cpu_kernel)
     a, b = model.bond_pairs.T
     ra, rb = model.bond_attach[:, 0], model.bond_attach[:, 1]
     axis = ra / np.linalg.norm(ra, axis=1, keepdims=True)
@@ -83,6 +88,23 @@ def test_block_stiffness_equals_the_bonds_energy_hessian():
         assert x @ (K @ x) == pytest.approx(energy2, rel=1e-10)
     assert abs(K - K.T).max() == 0.0
     assert np.allclose(skew(np.array([[1.0, 2.0, 3.0]]))[0] @ [4.0, 5.0, 6.0], np.cross([1, 2, 3], [4, 5, 6]))
+
+
+def test_the_stiffness_kernel_writes_numpys_matrix_row_by_row(tall_model):
+    """The Taichi assembly has numpy's block pattern and values (summed in another order: to
+    rounding), and falls back to numpy where a row's bonds are not in column order."""
+    from sim.build import stiffness_kernels
+    _on_cpu()
+    model = tall_model
+    kernel, numpy = bonded_stiffness(model, True), bonded_stiffness(model, False)
+    assert np.array_equal(kernel.indptr, numpy.indptr) and np.array_equal(kernel.indices, numpy.indices)
+    assert np.abs(kernel.data - numpy.data).max() < 1e-14 * np.abs(numpy.data).max()
+    assert np.array_equal(kernel.data, bonded_stiffness(model, True).data)  # the same bits again
+    order = np.random.default_rng(0).permutation(model.n_bonds)  # bonds out of column order
+    shuffled = dataclasses.replace(model, bond_pairs=model.bond_pairs[order], bond_attach=model.bond_attach[order],
+                                   adjacency=bond_adjacency(model.bond_pairs[order], model.n_elements))
+    assert stiffness_kernels.row_pattern(shuffled) is None
+    assert abs(bonded_stiffness(shuffled, True) - numpy).max() < 1e-14 * np.abs(numpy.data).max()
 
 
 def test_multigrid_equilibrium_balances_the_weight():

@@ -61,11 +61,22 @@ def _diagonal_blocks(model, kb, kt, axis):
     return block
 
 
-def bonded_stiffness(model) -> bsr_matrix:
-    """K (6N x 6N, symmetric, 6 x 6 blocks; rows of element i: u_i then theta_i), N m / rad units."""
+def bonded_stiffness(model, on_cpu_kernel: bool | None = None) -> bsr_matrix:
+    """K (6N x 6N, symmetric, 6 x 6 blocks; rows of element i: u_i then theta_i), N m / rad units.
+    Assembled by a Taichi kernel where Taichi runs on a CPU (sim/build/stiffness_kernels.py;
+    `on_cpu_kernel` False: by numpy anyway), else by numpy."""
     mat = model.scene.material
     kb, kt = mat.bond_stiffness_n_m, mat.bond_twist_stiffness_n_m_rad
     n, pairs, att = model.n_elements, model.bond_pairs, model.bond_attach
+    if on_cpu_kernel is None:
+        from sim.step.runtime import runs_on_cpu
+        on_cpu_kernel = runs_on_cpu()
+    if on_cpu_kernel:
+        from sim.build import stiffness_kernels
+        pattern = stiffness_kernels.row_pattern(model)
+        if pattern is not None:
+            blocks = stiffness_kernels.assemble(model, kb, kt, pattern)
+            return bsr_matrix((blocks, pattern[1], pattern[0]), shape=(6 * n, 6 * n))
     m = len(pairs)
     axis = att[:, 0] / np.linalg.norm(att[:, 0], axis=1, keepdims=True) if m else np.zeros((0, 3))
     s_a, s_b = skew(att[:, 0]), skew(att[:, 1])

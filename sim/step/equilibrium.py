@@ -54,7 +54,12 @@ def rigid_modes(model) -> np.ndarray:
 
 def _scale_blocks(matrix, scale, chunk: int = 1 << 20):
     """D K D in place on a 6 x 6 block matrix (D = diag(scale), (N, 6)), a chunk of blocks at a
-    time: no second copy of K (4 GB at 10^6 elements)."""
+    time: no second copy of K (4 GB at 10^6 elements). On every core where Taichi runs on a CPU
+    (sim/step/equilibrium_kernels.py; 10^6 elements: 5.6 s in numpy)."""
+    from sim.step import equilibrium_kernels
+    if equilibrium_kernels.available():
+        equilibrium_kernels.scale_blocks(matrix, scale)
+        return
     row = np.repeat(np.arange(len(scale)), np.diff(matrix.indptr))
     for start in range(0, len(row), chunk):
         rows, cols = row[start:start + chunk], matrix.indices[start:start + chunk]

@@ -94,10 +94,28 @@ def _product(indptr: index_array, indices: index_array, data: blocks_array, x: v
             y[i, c] = acc[c]
 
 
+@ti.kernel
+def _scale(indptr: index_array, indices: index_array, data: blocks_array, scale: vector_array):
+    for i in range(scale.shape[0]):
+        for e in range(indptr[i], indptr[i + 1]):
+            j = indices[e]
+            for c in ti.static(range(B)):
+                for d in ti.static(range(B)):
+                    data[e, c, d] *= scale[i, c] * scale[j, d]
+
+
+def scale_blocks(matrix, scale):
+    """D K D in place on a 6 x 6 block `matrix` (D = diag(scale), `scale` (N, 6)), a row per thread."""
+    if matrix.blocksize != (B, B) or matrix.data.dtype != np.float64 or not matrix.data.flags.c_contiguous:
+        raise ValueError("scale_blocks takes a contiguous float64 BSR matrix of 6 x 6 blocks")
+    _scale(matrix.indptr.astype(np.int32), matrix.indices.astype(np.int32, copy=False), matrix.data,
+           np.ascontiguousarray(scale, dtype=np.float64))
+
+
 def available() -> bool:
     """Whether Taichi runs on a CPU here (on a GPU every call would copy K to the device)."""
-    from sim.step.runtime import current_arch
-    return current_arch() in ("x64", "arm64")
+    from sim.step.runtime import runs_on_cpu
+    return runs_on_cpu()
 
 
 class BlockSweeps:

@@ -22,6 +22,12 @@ def current_arch() -> str | None:
     return ti.lang.impl.current_cfg().arch.name
 
 
+def runs_on_cpu() -> bool:
+    """Whether Taichi is running, on a CPU: where the build's and the static solve's kernels run on
+    numpy arrays in place (on a GPU each call would copy them to the device)."""
+    return current_arch() in ("x64", "arm64")
+
+
 def init_taichi(arch: str = "cpu", precision: str = "f32", *, force: bool = False) -> str:
     """Initialise Taichi for `arch` and `precision` unless it already runs that way.
 
