@@ -59,9 +59,12 @@ def _bond_operator(model, inv_sqrt_mass, inv_sqrt_inertia):
     n = model.n_elements
     scale = np.concatenate([np.repeat(inv_sqrt_mass[:, None], 3, 1), np.repeat(inv_sqrt_inertia[:, None], 3, 1)], 1).ravel()
     stiffness = model.stiffness()  # kept for the static equilibrium, which takes it
+    from sim.step import equilibrium_kernels
+    # on every core where Taichi runs on a CPU: most of the eigensolve is these products
+    product = equilibrium_kernels.BlockProduct(stiffness) if equilibrium_kernels.available() else stiffness.dot
 
     def matvec(x):
-        return scale * (stiffness @ (scale * np.asarray(x).ravel()))
+        return scale * product(scale * np.asarray(x).ravel())
 
     return sla.LinearOperator((6 * n, 6 * n), matvec=matvec, dtype=np.float64)
 

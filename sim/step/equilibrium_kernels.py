@@ -118,19 +118,34 @@ def available() -> bool:
     return runs_on_cpu()
 
 
+class BlockProduct:
+    """y = K x on every core for a 6 x 6 block-sparse `matrix` (scipy BSR, float64), read in place."""
+
+    def __init__(self, matrix):
+        if matrix.blocksize != (B, B) or matrix.data.dtype != np.float64 or not matrix.data.flags.c_contiguous \
+                or len(matrix.indices) >= 2 ** 31:
+            raise ValueError("a block product takes a contiguous float64 BSR matrix of 6 x 6 blocks, fewer than 2^31 of them")
+        self.n = matrix.shape[0] // B
+        self.indptr = matrix.indptr.astype(np.int32)
+        self.indices = matrix.indices.astype(np.int32)
+        self.data = matrix.data  # (blocks, 6, 6), the matrix's own array
+
+    def __call__(self, x):
+        """K x (flat float64 vectors)."""
+        x = np.ascontiguousarray(x, dtype=np.float64).reshape(self.n, B)
+        y = np.empty_like(x)
+        _product(self.indptr, self.indices, self.data, x, y)
+        return y.reshape(-1)
+
+
 class BlockSweeps:
     """Gauss-Seidel sweeps and products with a 6 x 6 block-sparse `matrix` (scipy BSR, float64),
     read in place: changes to its data are seen, after `refresh` for the sweeps' block diagonal."""
 
     def __init__(self, matrix, parts: int = SWEEP_PARTS):
-        n = matrix.shape[0] // B
-        if matrix.blocksize != (B, B) or matrix.data.dtype != np.float64 or not matrix.data.flags.c_contiguous \
-                or len(matrix.indices) >= 2 ** 31:
-            raise ValueError("BlockSweeps takes a contiguous float64 BSR matrix of 6 x 6 blocks, fewer than 2^31 of them")
-        self.n, self.parts = n, max(1, int(parts))
-        self.indptr = matrix.indptr.astype(np.int32)
-        self.indices = matrix.indices.astype(np.int32)
-        self.data = matrix.data  # (blocks, 6, 6), the matrix's own array
+        self.product = BlockProduct(matrix)  # K x (flat float64 vectors)
+        n, self.parts = self.product.n, max(1, int(parts))
+        self.n, self.indptr, self.indices, self.data = n, self.product.indptr, self.product.indices, self.product.data
         from sim.step.equilibrium_contacts import block_positions
         self.diagonal = block_positions(matrix, np.arange(n), np.arange(n))  # each row's own block
         row = np.repeat(np.arange(n, dtype=np.int32), np.diff(self.indptr))
@@ -164,10 +179,3 @@ class BlockSweeps:
         """One backward sweep (the forward one's steps in reverse order), in place on x."""
         xv, bv = self._vectors(x, b)
         _backward(self.indptr, self.indices, self.data, self.dinv, xv, bv, self.rows, self.bounds, self.parts)
-
-    def product(self, x):
-        """K x (flat float64 vectors)."""
-        x = np.ascontiguousarray(x, dtype=np.float64).reshape(self.n, B)
-        y = np.empty_like(x)
-        _product(self.indptr, self.indices, self.data, x, y)
-        return y.reshape(-1)
