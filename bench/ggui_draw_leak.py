@@ -29,7 +29,7 @@ from bench.results_io import RESULTS, mesa_version, stamped, write_results  # no
 
 CASE = """
 import sys, numpy as np, taichi as ti
-ti.init(arch=ti.cpu, log_level=ti.ERROR)
+ti.init(arch=ti.cpu, log_level=ti.ERROR, offline_cache_max_size_of_files=1 << 30)
 draws, frames = int(sys.argv[1]), int(sys.argv[2])
 def rss():
     return int([l for l in open('/proc/self/status') if l.startswith('VmRSS')][0].split()[1]) / 1024

@@ -120,7 +120,7 @@ class Simulation:
     def from_scene(cls, scene: Scene, arch: str | None = None, precision: str | None = None,
                    with_cells: bool = False, progress=None) -> "Simulation":
         from sim.step.runtime import init_taichi
-        init_taichi(arch or scene.sim.arch, precision or scene.sim.precision)  # first: the build's K runs on it
+        init_taichi(arch or scene.sim.arch, precision or scene.sim.precision)  # first: the build runs on it
         return cls(build_model(scene, with_cells=with_cells, progress=progress), arch, precision)
 
     # --- stepping -------------------------------------------------------------

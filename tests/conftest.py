@@ -39,7 +39,7 @@ def vulkan_probe(attempts: int = 3) -> tuple[bool, str]:
     test left the working directory.
     """
     import subprocess
-    code = "import taichi as ti; ti.init(arch=ti.vulkan, log_level=ti.ERROR); import sys; " \
+    code = "import taichi as ti; ti.init(arch=ti.vulkan, log_level=ti.ERROR, offline_cache_max_size_of_files=1 << 30); import sys; " \
            "sys.exit(0 if ti.lang.impl.current_cfg().arch == ti.vulkan else 3)"
     reason = ""
     for attempt in range(attempts):

@@ -26,17 +26,38 @@ def wall_box(n):
 @pytest.fixture(scope="module")
 def packed_8k():
     lo, hi = wall_box(8192)
-    return pack_box(8192, R, lo, hi, seed=3, method="stratified")
+    return pack_box(8192, R, lo, hi, seed=3, method="stratified", on_cores=False)
 
 
-def test_stratified_packing_has_no_overlap_and_is_deterministic(packed_8k):
+@pytest.mark.parametrize("on_cores", [False, True], ids=["numpy", "taichi"])
+def test_stratified_packing_has_no_overlap_and_is_deterministic(packed_8k, on_cores):
+    """numpy's sweeps and the Taichi kernel's (sim/build/packing_kernels.py): no overlap, inside
+    the box, the same bits twice, and the same sweeps as each other."""
     lo, hi = wall_box(8192)
-    assert packed_8k.achieved == 8192 and packed_8k.removed == 0
-    assert packed_8k.min_distance >= 2 * R * (1 - 1e-8)
-    assert np.all(packed_8k.positions >= lo) and np.all(packed_8k.positions <= hi)
-    assert packed_8k.iterations < 400  # the relaxed packing needs ~600 sweeps
-    again = pack_box(8192, R, lo, hi, seed=3, method="stratified")
-    assert np.array_equal(again.positions, packed_8k.positions)
+    if on_cores:
+        _on_cpu()
+    packed = pack_box(8192, R, lo, hi, seed=3, method="stratified", on_cores=on_cores)
+    assert packed.achieved == 8192 and packed.removed == 0
+    assert packed.min_distance >= 2 * R * (1 - 1e-8)
+    assert np.all(packed.positions >= lo) and np.all(packed.positions <= hi)
+    assert packed.iterations < 400  # the relaxed packing needs ~600 sweeps
+    again = pack_box(8192, R, lo, hi, seed=3, method="stratified", on_cores=on_cores)
+    assert np.array_equal(again.positions, packed.positions)
+    # the same pushes in another order: the same packing to rounding, sweep for sweep
+    assert abs(packed.iterations - packed_8k.iterations) <= 2
+    assert np.abs(packed.positions - packed_8k.positions).max() < 1e-3 * R
+
+
+def test_the_packing_kernels_candidates_are_the_k_d_trees_pairs(packed_8k):
+    from scipy.spatial import cKDTree
+    from sim.build.packing_kernels import Sweeps
+    _on_cpu()
+    lo, hi = wall_box(8192)
+    pos = packed_8k.positions
+    listed = Sweeps(pos, 3 * R, lo, hi).pairs()
+    tree = cKDTree(pos).query_pairs(3 * R, output_type="ndarray")
+    key = lambda p: np.sort(p[:, 0].astype(np.int64) * len(pos) + p[:, 1])
+    assert len(tree) > 4 * len(pos) and np.array_equal(key(listed), key(tree))
 
 
 def test_auto_packing_keeps_the_relaxed_one_for_the_papers_wall():

@@ -17,7 +17,7 @@ COUNT = r"""
 import collections, json, sys
 import taichi as ti
 from taichi.lang import impl
-ti.init(arch=ti.vulkan, kernel_profiler=True, log_level=ti.ERROR)
+ti.init(arch=ti.vulkan, kernel_profiler=True, log_level=ti.ERROR, offline_cache_max_size_of_files=1 << 30)
 from sim import Simulation, load_scene
 sim = Simulation.from_scene(load_scene(sys.argv[1], ['sim.step_loop="parallel"', "sim.frame_rate_hz=1000"]), arch="vulkan")
 sim.step_frame()  # compiles; the ball is in the wall from t = 0 on, so bonds break and lists are remade

@@ -43,9 +43,7 @@ def build_simulation(scene, with_cells: bool = False):
     from sim.build.model import build_model
     from sim.simulation import Simulation
 
-    from sim.step.runtime import init_taichi
     t0 = time.perf_counter()
-    init_taichi(scene.sim.arch, scene.sim.precision)  # before the build, whose stiffness assembly runs on it
     model = build_model(scene, with_cells=with_cells)
     if model.packing and model.packing.removed:
         print(f"shatterbox: warning: only {model.n_elements} of {model.packing.requested} elements fit "

@@ -70,7 +70,7 @@ class NullViewer:
 def offscreen_available(timeout_s: float = 120.0) -> tuple[bool, str]:
     """Whether a GGUI offscreen window opens and reads back here (probed in a subprocess, so a broken
     driver cannot take the caller down): (ok, reason when not)."""
-    code = ("import taichi as ti; ti.init(arch=ti.cpu, log_level=ti.ERROR); "
+    code = ("import taichi as ti; ti.init(arch=ti.cpu, log_level=ti.ERROR, offline_cache_max_size_of_files=1 << 30); "
             "w = ti.ui.Window('probe', (16, 16), show_window=False); "
             "w.get_canvas().set_background_color((1.0, 0.0, 0.0)); "
             "img = w.get_image_buffer_as_numpy(); import sys; "

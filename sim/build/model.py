@@ -118,7 +118,16 @@ def _explicit_elements(scene: Scene):
 @small_pages()
 def build_model(scene: Scene, with_cells: bool = True, progress=None) -> Model:
     """Build the static model of a scene. `with_cells=False` skips the Voronoi cells (run-only).
-    `model.info["build_phases_s"]` says how long each part took (packing, bonds, cells, stability)."""
+    `model.info["build_phases_s"]` says how long each part took (packing, bonds, cells, stability).
+
+    Where Taichi runs on a CPU, a big wall's packing sweeps and the stiffness K run as its kernels
+    on every core (sim/build/packing_kernels.py, stiffness_kernels.py; numpy where it runs on a
+    GPU). Their sums run in another order than numpy's, so their bits differ: Taichi not yet
+    started is started here as the scene says (sim.arch, sim.precision), as its Simulation would
+    be, so a scene gives the same model whoever builds it."""
+    from sim.step.runtime import current_arch, init_taichi
+    if current_arch() is None:
+        init_taichi(scene.sim.arch, scene.sim.precision)
     phases, clock = {}, time.perf_counter()
 
     def lap(name):

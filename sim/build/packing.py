@@ -32,7 +32,7 @@ LIST_SKIN = 0.5            # stratified packing: candidate pairs reach this x 2r
 
 
 def pack_box(count: int, radius: float, centre_lo, centre_hi, seed: int, max_iterations: int = 2000,
-             tolerance: float = 1e-9, method: str = "auto") -> PackingResult:
+             tolerance: float = 1e-9, method: str = "auto", on_cores: bool | None = None) -> PackingResult:
     """Pack `count` spheres of `radius` with centres in the box [centre_lo, centre_hi], no overlap.
 
     The paper keeps the *centres* inside the object (a sphere may stick out of a face by up to r;
@@ -49,6 +49,8 @@ def pack_box(count: int, radius: float, centre_lo, centre_hi, seed: int, max_ite
       10^5 elements, a little looser (neighbours 0.7 % further apart on average, 1 % more bonds;
       BENCHMARKS.md, Big walls);
     - "auto": relax up to STRATIFIED_ABOVE elements, stratified beyond.
+    The stratified sweeps run as a Taichi kernel on every core where Taichi runs on a CPU
+    (`on_cores` None), or when `on_cores` says so: the same sweeps, summed in another order.
     If the box is too full to converge, the most-overlapped elements are removed and the count
     actually achieved is reported.
     """
@@ -62,7 +64,11 @@ def pack_box(count: int, radius: float, centre_lo, centre_hi, seed: int, max_ite
     if method == "relax":
         pos, iteration = _relax(lo + rng.random((count, 3)) * (hi - lo), radius, lo, hi, rng, max_iterations, tolerance)
     elif method == "stratified":
-        pos, iteration = _relax_listed(_stratified(count, lo, hi, rng), radius, lo, hi, rng, max_iterations, tolerance)
+        if on_cores is None:
+            from sim.step.runtime import runs_on_cpu
+            on_cores = runs_on_cpu()
+        relax = _relax_listed_on_cores if on_cores else _relax_listed
+        pos, iteration = relax(_stratified(count, lo, hi, rng), radius, lo, hi, rng, max_iterations, tolerance)
     else:
         raise ValueError(f"unknown packing method {method!r}")
     target = 2.0 * radius * (1.0 - tolerance)
@@ -148,6 +154,38 @@ def _relax_listed(pos, radius, lo, hi, rng, max_iterations, tolerance):
         drift = pos[moved] - reference[moved]
         if np.einsum("ij,ij->i", drift, drift).max() > (0.5 * skin) ** 2:
             candidates = None
+    return pos, iteration
+
+
+def _relax_listed_on_cores(pos, radius, lo, hi, rng, max_iterations, tolerance):
+    """`_relax_listed`'s sweeps as a Taichi kernel on every core (sim/build/packing_kernels.py):
+    the same pushes, list and rebuilds, each element summing its own; a sweep that meets
+    coincident centres is numpy's (which gives them a seeded random direction)."""
+    from sim.build.packing_kernels import Sweeps
+    diameter = 2.0 * radius
+    target2 = (diameter * (1.0 - tolerance)) ** 2
+    skin = LIST_SKIN * diameter
+    out, sweeps, iteration = np.empty_like(pos), None, 0
+    for iteration in range(1, max_iterations + 1):
+        if sweeps is None:
+            reference = pos.copy()
+            sweeps = Sweeps(pos, diameter + skin, lo, hi)
+        overlaps, coincident, drift2 = sweeps.sweep(pos, out, reference, diameter, target2, STRATIFIED_PUSH,
+                                                    1e-12 * diameter)
+        if overlaps == 0:
+            break
+        if coincident:
+            candidates = sweeps.pairs()
+            d = pos[candidates[:, 1]] - pos[candidates[:, 0]]
+            pairs = candidates[np.einsum("ij,ij->i", d, d) < target2]
+            push = _pushes(pos, pairs, diameter, STRATIFIED_PUSH, rng)
+            delta = np.stack([np.bincount(pairs[:, 1], push[:, k], len(pos)) - np.bincount(pairs[:, 0], push[:, k], len(pos))
+                              for k in range(3)], axis=1)
+            out = np.clip(pos + delta, lo, hi)
+            drift2 = float(np.einsum("ij,ij->i", out - reference, out - reference).max())
+        pos, out = out, pos
+        if drift2 > (0.5 * skin) ** 2:
+            sweeps = None
     return pos, iteration
 
 

@@ -37,7 +37,7 @@ def _assemble(offset: int_array, bond: int_array, side: int_array, lower: int_ar
               attach: attach_array, kb: ti.f64, kt: ti.f64, blocks: blocks_array):
     for i in range(anchored.shape[0]):
         first, base = offset[i], offset[i] + i  # row i starts after i diagonal blocks and offset[i] others
-        count, arm_sum = 0.0, ti.Vector([0.0, 0.0, 0.0], dt=ti.f64)
+        count, arm_sum = ti.f64(0.0), ti.Vector([0.0, 0.0, 0.0], dt=ti.f64)
         rr, twist = ti.Matrix.zero(ti.f64, 3, 3), ti.Matrix.zero(ti.f64, 3, 3)
         for k in range(offset[i + 1] - first):
             b, s = bond[first + k], side[first + k]

@@ -10,7 +10,10 @@ PRECISIONS = {"f32": ti.f32, "f64": ti.f64}
 # Taichi's compiled-kernel cache on disk: kernels are compiled per structure (element count, bond
 # capacity, switches: sim/step/workspace.py), and Taichi's default 100 MB held few of them: at 101 MB
 # its least-recently-used cleaning had dropped a 10^5 wall built the session before, whose first
-# step then compiled again (19 s of compiling on a 2-core machine)
+# step then compiled again (19 s of compiling on a 2-core machine). Every Taichi process cleans the
+# shared cache to its own limit when it ends, so the few that call ti.init themselves (the test
+# suite's Vulkan probe, the offscreen probe, the export viewer) pass the same 1 << 30: with the
+# default, each test run trimmed the cache back to ~100 MB
 OFFLINE_CACHE_BYTES = 1 << 30
 
 
