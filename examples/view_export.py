@@ -28,7 +28,7 @@ def srgb(linear):
 
 def render(gltf: GltfFile, frames, size=(960, 540), variant=None) -> list:
     import taichi as ti
-    from sim.step.runtime import OFFLINE_CACHE_BYTES
+    from sim.runtime import OFFLINE_CACHE_BYTES
     ti.init(arch=ti.cpu, log_level=ti.ERROR, offline_cache_max_size_of_files=OFFLINE_CACHE_BYTES)
     window = ti.ui.Window("export", size, show_window=False, vsync=False)
     canvas, scene, camera = window.get_canvas(), window.get_scene(), ti.ui.Camera()

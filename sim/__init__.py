@@ -1,7 +1,7 @@
 """Shatterbox engine: EDEM fracture of bonded-sphere walls (no rendering, no app imports).
 
-Taichi is imported only when a simulation is made (`Simulation`), so scene handling and the numpy
-builders load fast and print nothing.
+Taichi is imported only when a model is built or a simulation made, so scene handling loads fast
+and prints nothing.
 """
 from sim.build.model import Model, build_model
 from sim.scene.spec import (BondSpec, DebrisSpec, ElementsSpec, FloorSpec, FractureSpec, MaterialSpec, Scene, SceneError, Shot, SimSpec,

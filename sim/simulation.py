@@ -46,7 +46,7 @@ class SimulationDiverged(RuntimeError):
 class Simulation:
     @small_pages()  # the start's host arrays (regrouping, energies: ~2 s of page compaction at 10^5)
     def __init__(self, model: Model, arch: str | None = None, precision: str | None = None):
-        from sim.step.runtime import init_taichi
+        from sim.runtime import init_taichi
         from sim.step.settle import settle
         from sim.step.solver import Structure
         from sim.step.workspace import acquire, bond_capacity
@@ -119,7 +119,7 @@ class Simulation:
     @classmethod
     def from_scene(cls, scene: Scene, arch: str | None = None, precision: str | None = None,
                    with_cells: bool = False, progress=None) -> "Simulation":
-        from sim.step.runtime import init_taichi
+        from sim.runtime import init_taichi
         init_taichi(arch or scene.sim.arch, precision or scene.sim.precision)  # first: the build runs on it
         return cls(build_model(scene, with_cells=with_cells, progress=progress), arch, precision)
 

@@ -79,7 +79,8 @@ def test_ctrl_c_stops_ray_runs_and_still_writes_the_table(address, folder):
     rows, _ = read_table(out)
     assert [(r["run"], r["status"], r["exit_code"]) for r in rows] == [(NAMES[0], "interrupted", "130")]
     assert "not started: " + NAMES[1] in stderr
-    assert "interrupted after" in (out / f"{NAMES[0]}.log").read_text()  # the task passed the stop on to its run
+    # the task passed the stop on to its run, which said so (mid-build, or after some frames)
+    assert "shatterbox: interrupted" in (out / f"{NAMES[0]}.log").read_text()
     assert (out / "contact_sheet.png").is_file()
 
 

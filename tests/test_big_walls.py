@@ -362,7 +362,7 @@ def test_a_wall_taller_than_its_self_weight_buckling_height_is_told_so(tall_mode
 
 
 def _on_cpu():
-    from sim.step.runtime import current_arch, init_taichi
+    from sim.runtime import current_arch, init_taichi
     if current_arch() != "x64":
         init_taichi("cpu")
 

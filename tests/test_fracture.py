@@ -159,7 +159,7 @@ def test_bend_bound_clears_only_bends_below_the_limit():
     their reference tilted up to 0.02 rad from the attachment point, bent from 0 to 0.3 rad, at
     limits from 0.001 to 0.3 rad; and it must clear most of the ends well inside the limit."""
     import taichi as ti
-    from sim.step.runtime import init_taichi
+    from sim.runtime import init_taichi
     from sim.step.forces import bend_clear, bend_exceeds
     from sim.step.quat import angle_between, quat_rotate, quat_rotate_inv
     init_taichi("cpu", "f32")  # the default precision, where rounding is coarsest (as this file's runs)
@@ -212,7 +212,7 @@ def test_twist_arctangent_is_accurate_to_f32_rounding():
     range reductions, and both signs: the series within 0.64 f32 ulp of the true value (measured),
     the polynomial within 2.1 (its (t - 1) / (t + 1) reduction rounds)."""
     import taichi as ti
-    from sim.step.runtime import init_taichi
+    from sim.runtime import init_taichi
     from sim.step.quat import atan_f32
     init_taichi("cpu", "f32")
     x = np.concatenate([np.geomspace(1e-8, 1e4, 20_000), np.linspace(0.06, 0.065, 2001), [0.0625]]).astype(np.float32)

@@ -190,7 +190,7 @@ SCRIPT = r"""
 import json, sys
 import numpy as np
 from sim import Simulation, load_scene
-from sim.step.runtime import init_taichi
+from sim.runtime import init_taichi
 
 
 def run(scene, overrides):

@@ -130,7 +130,7 @@ class OffscreenViewer:
     # --- setup --------------------------------------------------------------------------------
     def _open(self):
         ti = _ti()
-        from sim.step.runtime import current_arch
+        from sim.runtime import current_arch
         if current_arch() is None:
             raise RuntimeError("Taichi is not initialised: make the Simulation before drawing it")
         try:

@@ -125,7 +125,7 @@ def build_model(scene: Scene, with_cells: bool = True, progress=None) -> Model:
     GPU). Their sums run in another order than numpy's, so their bits differ: Taichi not yet
     started is started here as the scene says (sim.arch, sim.precision), as its Simulation would
     be, so a scene gives the same model whoever builds it."""
-    from sim.step.runtime import current_arch, init_taichi
+    from sim.runtime import current_arch, init_taichi
     if current_arch() is None:
         init_taichi(scene.sim.arch, scene.sim.precision)
     phases, clock = {}, time.perf_counter()

@@ -65,7 +65,7 @@ def pack_box(count: int, radius: float, centre_lo, centre_hi, seed: int, max_ite
         pos, iteration = _relax(lo + rng.random((count, 3)) * (hi - lo), radius, lo, hi, rng, max_iterations, tolerance)
     elif method == "stratified":
         if on_cores is None:
-            from sim.step.runtime import runs_on_cpu
+            from sim.runtime import runs_on_cpu
             on_cores = runs_on_cpu()
         relax = _relax_listed_on_cores if on_cores else _relax_listed
         pos, iteration = relax(_stratified(count, lo, hi, rng), radius, lo, hi, rng, max_iterations, tolerance)

@@ -59,9 +59,10 @@ def _bond_operator(model, inv_sqrt_mass, inv_sqrt_inertia):
     n = model.n_elements
     scale = np.concatenate([np.repeat(inv_sqrt_mass[:, None], 3, 1), np.repeat(inv_sqrt_inertia[:, None], 3, 1)], 1).ravel()
     stiffness = model.stiffness()  # kept for the static equilibrium, which takes it
-    from sim.step import equilibrium_kernels
+    from sim.build.stiffness_kernels import BlockProduct
+    from sim.runtime import runs_on_cpu
     # on every core where Taichi runs on a CPU: most of the eigensolve is these products
-    product = equilibrium_kernels.BlockProduct(stiffness) if equilibrium_kernels.available() else stiffness.dot
+    product = BlockProduct(stiffness) if runs_on_cpu() else stiffness.dot
 
     def matvec(x):
         return scale * product(scale * np.asarray(x).ravel())

@@ -69,7 +69,7 @@ def bonded_stiffness(model, on_cpu_kernel: bool | None = None) -> bsr_matrix:
     kb, kt = mat.bond_stiffness_n_m, mat.bond_twist_stiffness_n_m_rad
     n, pairs, att = model.n_elements, model.bond_pairs, model.bond_attach
     if on_cpu_kernel is None:
-        from sim.step.runtime import runs_on_cpu
+        from sim.runtime import runs_on_cpu
         on_cpu_kernel = runs_on_cpu()
     if on_cpu_kernel:
         from sim.build import stiffness_kernels

@@ -20,6 +20,7 @@ B = 6  # a block's size: each element's translation and rotation
 int_array = ti.types.ndarray(dtype=ti.i32, ndim=1)
 attach_array = ti.types.ndarray(dtype=ti.f64, ndim=3)
 blocks_array = ti.types.ndarray(dtype=ti.f64, ndim=3)
+vector_array = ti.types.ndarray(dtype=ti.f64, ndim=2)
 
 
 @ti.func
@@ -110,3 +111,36 @@ def assemble(model, kb: float, kt: float, pattern):
     _assemble(offset.astype(np.int32), bond.astype(np.int32, copy=False), side.astype(np.int32, copy=False),
               pattern[2], anchored, np.ascontiguousarray(model.bond_attach, dtype=np.float64), float(kb), float(kt), blocks)
     return blocks
+
+
+@ti.kernel
+def _product(indptr: int_array, indices: int_array, data: blocks_array, x: vector_array, y: vector_array):
+    for i in range(y.shape[0]):
+        acc = ti.Vector([0.0] * B, dt=ti.f64)
+        for e in range(indptr[i], indptr[i + 1]):
+            j = indices[e]
+            for c in ti.static(range(B)):
+                for d in ti.static(range(B)):
+                    acc[c] += data[e, c, d] * x[j, d]
+        for c in ti.static(range(B)):
+            y[i, c] = acc[c]
+
+
+class BlockProduct:
+    """y = K x on every core for a 6 x 6 block-sparse `matrix` (scipy BSR, float64), read in place."""
+
+    def __init__(self, matrix):
+        if matrix.blocksize != (B, B) or matrix.data.dtype != np.float64 or not matrix.data.flags.c_contiguous \
+                or len(matrix.indices) >= 2 ** 31:
+            raise ValueError("a block product takes a contiguous float64 BSR matrix of 6 x 6 blocks, fewer than 2^31 of them")
+        self.n = matrix.shape[0] // B
+        self.indptr = matrix.indptr.astype(np.int32)
+        self.indices = matrix.indices.astype(np.int32)
+        self.data = matrix.data  # (blocks, 6, 6), the matrix's own array
+
+    def __call__(self, x):
+        """K x (flat float64 vectors)."""
+        x = np.ascontiguousarray(x, dtype=np.float64).reshape(self.n, B)
+        y = np.empty_like(x)
+        _product(self.indptr, self.indices, self.data, x, y)
+        return y.reshape(-1)

@@ -1,2 +1,2 @@
 """Stepping in Taichi: the State fields, the Control a user changes while it runs, the Solver's
-kernels (forces, integration, breaking), settling, fine debris and the backend choice."""
+kernels (forces, integration, breaking), settling and fine debris."""

@@ -1,6 +1,8 @@
 """The static solve's two hot operations on every CPU core: block Gauss-Seidel sweeps and the
-product with K, as Taichi kernels on the numpy arrays themselves (no copy; the kernels take them
-as ndarrays, so they compile once per process, whatever the wall's size).
+product with K (`BlockProduct`, sim/build/stiffness_kernels.py, which the stability bound's
+eigensolve shares), as Taichi kernels on the numpy arrays themselves (no copy; the kernels take
+them as ndarrays, so they compile once per process, whatever the wall's size). Scaling K in place
+is one more.
 
 pyamg's block Gauss-Seidel and scipy's block-sparse product run on one core, and were most of a
 CG iteration (10^5 wall: two sweeps of 40 ms and two products of 30 ms in ~280 ms).
@@ -16,6 +18,8 @@ smoother, as CG's preconditioner must be.
 
 import numpy as np
 import taichi as ti
+
+from sim.build.stiffness_kernels import BlockProduct
 
 # Taichi splits a CPU range loop into blocks of at least 512 iterations, one block per thread:
 # iteration p x 512 is part p's sweep (sim/step/solver.py's frame loop does the same)
@@ -82,19 +86,6 @@ def _backward(indptr: index_array, indices: index_array, data: blocks_array, din
 
 
 @ti.kernel
-def _product(indptr: index_array, indices: index_array, data: blocks_array, x: vector_array, y: vector_array):
-    for i in range(y.shape[0]):
-        acc = ti.Vector([0.0] * B, dt=ti.f64)
-        for e in range(indptr[i], indptr[i + 1]):
-            j = indices[e]
-            for c in ti.static(range(B)):
-                for d in ti.static(range(B)):
-                    acc[c] += data[e, c, d] * x[j, d]
-        for c in ti.static(range(B)):
-            y[i, c] = acc[c]
-
-
-@ti.kernel
 def _scale(indptr: index_array, indices: index_array, data: blocks_array, scale: vector_array):
     for i in range(scale.shape[0]):
         for e in range(indptr[i], indptr[i + 1]):
@@ -114,28 +105,8 @@ def scale_blocks(matrix, scale):
 
 def available() -> bool:
     """Whether Taichi runs on a CPU here (on a GPU every call would copy K to the device)."""
-    from sim.step.runtime import runs_on_cpu
+    from sim.runtime import runs_on_cpu
     return runs_on_cpu()
-
-
-class BlockProduct:
-    """y = K x on every core for a 6 x 6 block-sparse `matrix` (scipy BSR, float64), read in place."""
-
-    def __init__(self, matrix):
-        if matrix.blocksize != (B, B) or matrix.data.dtype != np.float64 or not matrix.data.flags.c_contiguous \
-                or len(matrix.indices) >= 2 ** 31:
-            raise ValueError("a block product takes a contiguous float64 BSR matrix of 6 x 6 blocks, fewer than 2^31 of them")
-        self.n = matrix.shape[0] // B
-        self.indptr = matrix.indptr.astype(np.int32)
-        self.indices = matrix.indices.astype(np.int32)
-        self.data = matrix.data  # (blocks, 6, 6), the matrix's own array
-
-    def __call__(self, x):
-        """K x (flat float64 vectors)."""
-        x = np.ascontiguousarray(x, dtype=np.float64).reshape(self.n, B)
-        y = np.empty_like(x)
-        _product(self.indptr, self.indices, self.data, x, y)
-        return y.reshape(-1)
 
 
 class BlockSweeps:

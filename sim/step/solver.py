@@ -42,7 +42,7 @@ from sim.step.state import State
 
 def uses_serial_loop(scene, n_elements: int) -> bool:
     """Whether steps run serially, a frame per launch (see SimSpec.step_loop)."""
-    from sim.step.runtime import current_arch
+    from sim.runtime import current_arch
     loop, cpu = scene.sim.step_loop, current_arch() in ("x64", "arm64")
     if loop == "serial" and not cpu:
         # a GPU backend ends a long serial loop early without an error (on Vulkan 120 of 2000 steps
@@ -58,9 +58,9 @@ def uses_serial_loop(scene, n_elements: int) -> bool:
 def frame_loop_threads(scene, n_elements: int) -> int:
     """Threads that share the serial loop's frame: Taichi's CPU threads (at most
     sim.frame_loop_threads; 0 = all of them), one where the wall is too small to split. Spinning
-    threads need a core each: runs side by side set SHATTERBOX_CPU_THREADS (sim.step.runtime) or
+    threads need a core each: runs side by side set SHATTERBOX_CPU_THREADS (sim.runtime) or
     SHATTERBOX_FRAME_LOOP_THREADS."""
-    from sim.step.runtime import env_threads, usable_cpu_count
+    from sim.runtime import env_threads, usable_cpu_count
     cap = scene.sim.frame_loop_threads or MAX_FRAME_LOOP_THREADS
     # SHATTERBOX_FRAME_LOOP_THREADS caps it for every scene of a process, leaving Taichi's threads
     # (the parallel loops, the build's kernels) as they are

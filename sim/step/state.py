@@ -8,7 +8,7 @@ others broke, sleeping, and the time. Everything that does not change during a r
 the Solver's scratch (grid, neighbour lists, bond loop list) in `sim.step.solver.Scratch`.
 
 `save()` / `load()` / `copy_from()` make States interchangeable: after loading, tell the solver
-`notify_changed("all")`. Fields use the runtime's default float type (`sim.step.runtime`).
+`notify_changed("all")`. Fields use the runtime's default float type (`sim.runtime`).
 """
 import numpy as np
 import taichi as ti

@@ -99,7 +99,7 @@ class LocalExecutor:
         # the cores this process may use (affinity, cgroup quota), as a single run counts them:
         # the machine's count could give each run more threads than it has cores, and the frame
         # loop's threads spin while they wait for each other
-        from sim.step.runtime import usable_cpu_count
+        from sim.runtime import usable_cpu_count
         self.env = run_env(max(1, usable_cpu_count() // jobs), os.environ)
 
     def __enter__(self):
