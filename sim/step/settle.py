@@ -21,8 +21,13 @@ from sim.step.solver import Solver
 from sim.step.state import State, np_float
 
 # The settle ends early once every element is slower than wall.settle_rest_speed_m_s, looked at
-# every this many steps (a read-back of the velocities)
-SETTLE_CHECK_STEPS = 100
+# every this many steps (a read-back of the velocities: ~20 ms at 10^6 elements, against ~0.3 s a
+# step). A wall started from its static equilibrium is as still at the first look as later, and
+# moves faster then, not slower (2 m walls, 2026-12-17, fastest element at 25 / 50 / 100 / 200 steps:
+# 10^4: 7.9e-5 / 2.4e-5 / 2.3e-5 / 2.6e-5 m/s; 10^5: 1.1e-4 / 4.4e-5 / 3.0e-5 / 3.0e-5 m/s, under
+# the 5e-4 rest speed), so an early look ends no settle sooner than a later one would have; at 100
+# the 10^6 wall's settle took ~35 s, at 25 ~9 s
+SETTLE_CHECK_STEPS = 25
 
 
 def settle(model: Model, state: State, control: Control, solver: Solver, phases: dict | None = None) -> tuple[dict | None, int]:
