@@ -391,6 +391,8 @@ def test_the_parallel_sweeps_are_a_sequential_gauss_seidel_in_their_own_order(ta
     rng = np.random.default_rng(1)
     b, start = rng.standard_normal(6 * n), rng.standard_normal(6 * n)
     dinv = np.linalg.inv(scaled.data[sweeps.diagonal])
+    sweeps.refresh()  # the block diagonal's inverse, by Gauss-Jordan in a kernel
+    assert np.abs(sweeps.dinv - dinv).max() < 1e-12 * np.abs(dinv).max()
 
     def gauss_seidel(order):
         x, rhs = start.copy().reshape(n, 6), b.reshape(n, 6)

@@ -11,11 +11,19 @@ from scipy.spatial import cKDTree
 from sim.build.model import sphere_inertia
 
 
+def _cross(a, b):
+    """a x b over the last axis, written out: the same bits as np.cross, in about half its time on
+    millions of rows (its axis handling copies)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def quat_rotate_np(q, v):
     """Rotate vectors v (..., 3) by unit quaternions q (..., 4), (w, x, y, z)."""
     u = q[..., 1:]
-    t = 2.0 * np.cross(u, v)
-    return v + q[..., :1] * t + np.cross(u, t)
+    t = 2.0 * _cross(u, v)
+    return v + q[..., :1] * t + _cross(u, t)
 
 
 def quat_conj_np(q):
