@@ -25,6 +25,19 @@ def current_arch() -> str | None:
     return ti.lang.impl.current_cfg().arch.name
 
 
+# Walls from this many elements are built and solved on the CPU kernels (sim/build/*_kernels.py,
+# sim/step/equilibrium_kernels.py). Every process compiles each kernel again from the cache's LLVM
+# IR: ~1.7 s for the static solve's, where a 10^4 wall's whole solve takes 0.7-1.2 s, and they save
+# seconds only from ~10^5 elements on (2026-12-17)
+CPU_KERNELS_MIN_ELEMENTS = 20_000
+
+
+def cpu_kernels_for(n_elements: int) -> bool:
+    """Whether a model of `n_elements` is built and solved on the CPU kernels: Taichi runs on a
+    CPU and the wall is big enough to repay their compilation."""
+    return runs_on_cpu() and n_elements >= CPU_KERNELS_MIN_ELEMENTS
+
+
 def runs_on_cpu() -> bool:
     """Whether Taichi is running, on a CPU: where the build's and the static solve's kernels run on
     numpy arrays in place (on a GPU each call would copy them to the device)."""

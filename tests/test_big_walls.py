@@ -415,8 +415,10 @@ def test_the_parallel_sweeps_are_a_sequential_gauss_seidel_in_their_own_order(ta
 
 def test_the_static_solve_on_every_core_gives_the_one_core_solution_and_the_same_bits_twice(tall_model, monkeypatch):
     import sim.step.equilibrium_kernels as kernels
+    import sim.runtime as runtime
     from sim.step.equilibrium import StaticSolve
     _on_cpu()
+    monkeypatch.setattr(runtime, "CPU_KERNELS_MIN_ELEMENTS", 0)  # a small wall on the kernels all the same
     model, g = tall_model, tall_model.scene.sim.gravity_m_s2
     twice = [StaticSolve(model, g) for _ in range(2)]
     assert np.array_equal(twice[0].u, twice[1].u) and np.array_equal(twice[0].theta, twice[1].theta)

@@ -49,8 +49,9 @@ def pack_box(count: int, radius: float, centre_lo, centre_hi, seed: int, max_ite
       10^5 elements, a little looser (neighbours 0.7 % further apart on average, 1 % more bonds;
       BENCHMARKS.md, Big walls);
     - "auto": relax up to STRATIFIED_ABOVE elements, stratified beyond.
-    The stratified sweeps run as a Taichi kernel on every core where Taichi runs on a CPU
-    (`on_cores` None), or when `on_cores` says so: the same sweeps, summed in another order.
+    The stratified sweeps run as a Taichi kernel on every core where Taichi runs on a CPU and the
+    count is big enough (`on_cores` None: `sim.runtime.cpu_kernels_for`), or as `on_cores` says:
+    the same sweeps, summed in another order.
     If the box is too full to converge, the most-overlapped elements are removed and the count
     actually achieved is reported.
     """
@@ -65,8 +66,8 @@ def pack_box(count: int, radius: float, centre_lo, centre_hi, seed: int, max_ite
         pos, iteration = _relax(lo + rng.random((count, 3)) * (hi - lo), radius, lo, hi, rng, max_iterations, tolerance)
     elif method == "stratified":
         if on_cores is None:
-            from sim.runtime import runs_on_cpu
-            on_cores = runs_on_cpu()
+            from sim.runtime import cpu_kernels_for
+            on_cores = cpu_kernels_for(count)
         relax = _relax_listed_on_cores if on_cores else _relax_listed
         pos, iteration = relax(_stratified(count, lo, hi, rng), radius, lo, hi, rng, max_iterations, tolerance)
     else:

@@ -60,9 +60,9 @@ def _bond_operator(model, inv_sqrt_mass, inv_sqrt_inertia):
     scale = np.concatenate([np.repeat(inv_sqrt_mass[:, None], 3, 1), np.repeat(inv_sqrt_inertia[:, None], 3, 1)], 1).ravel()
     stiffness = model.stiffness()  # kept for the static equilibrium, which takes it
     from sim.build.stiffness_kernels import BlockProduct
-    from sim.runtime import runs_on_cpu
+    from sim.runtime import cpu_kernels_for
     # on every core where Taichi runs on a CPU: most of the eigensolve is these products
-    product = BlockProduct(stiffness) if runs_on_cpu() else stiffness.dot
+    product = BlockProduct(stiffness) if cpu_kernels_for(n) else stiffness.dot
 
     def matvec(x):
         return scale * product(scale * np.asarray(x).ravel())

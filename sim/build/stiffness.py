@@ -63,14 +63,15 @@ def _diagonal_blocks(model, kb, kt, axis):
 
 def bonded_stiffness(model, on_cpu_kernel: bool | None = None) -> bsr_matrix:
     """K (6N x 6N, symmetric, 6 x 6 blocks; rows of element i: u_i then theta_i), N m / rad units.
-    Assembled by a Taichi kernel where Taichi runs on a CPU (sim/build/stiffness_kernels.py;
-    `on_cpu_kernel` False: by numpy anyway), else by numpy."""
+    Assembled by a Taichi kernel where Taichi runs on a CPU and the wall is big enough
+    (`sim.runtime.cpu_kernels_for`; sim/build/stiffness_kernels.py), else by numpy;
+    `on_cpu_kernel` True or False says which."""
     mat = model.scene.material
     kb, kt = mat.bond_stiffness_n_m, mat.bond_twist_stiffness_n_m_rad
     n, pairs, att = model.n_elements, model.bond_pairs, model.bond_attach
     if on_cpu_kernel is None:
-        from sim.runtime import runs_on_cpu
-        on_cpu_kernel = runs_on_cpu()
+        from sim.runtime import cpu_kernels_for
+        on_cpu_kernel = cpu_kernels_for(n)
     if on_cpu_kernel:
         from sim.build import stiffness_kernels
         pattern = stiffness_kernels.row_pattern(model)
