@@ -346,20 +346,32 @@ def test_random_delaunay_with_map_invariants(graph3d):
     assert len(partners) == 1
 
 
+def on_cpu_kernel(on_cpu):
+    """numpy's loop over the levels, or the Taichi kernel's (sim/fracture/grouping_kernels.py)."""
+    if on_cpu:
+        from sim.runtime import current_arch, init_taichi
+        if current_arch() != "x64":
+            init_taichi("cpu")
+    return on_cpu
+
+
+@pytest.mark.parametrize("on_cpu", [False, True], ids=["numpy", "taichi"])
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_fast_equals_reference_on_delaunay(seed):
+def test_fast_equals_reference_on_delaunay(seed, on_cpu):
     pts, pairs, lengths = delaunay_graph(2000 if seed == 0 else 300, seed=seed, dim=3 if seed < 2 else 2)
     n = len(pts)
     if seed == 1:
         lengths = np.round(lengths, 2)                           # ties
     mid = (pts[pairs[:, 0]] + pts[pairs[:, 1]]) / 2
     for hard in (None, mid[:, 0] < 0.3, np.zeros(len(pairs), bool)):
-        np.testing.assert_array_equal(bond_levels(pairs, lengths, n, hard),
+        np.testing.assert_array_equal(bond_levels(pairs, lengths, n, hard, on_cpu=on_cpu_kernel(on_cpu)),
                                       reference_levels(pairs, lengths, n, hard))
 
 
-def test_fast_equals_reference_on_random_multigraphs():
+@pytest.mark.parametrize("on_cpu", [False, True], ids=["numpy", "taichi"])
+def test_fast_equals_reference_on_random_multigraphs(on_cpu):
     # Arbitrary graphs: duplicates, many ties, disconnected parts, hard bonds anywhere.
+    on_cpu_kernel(on_cpu)
     rng = np.random.default_rng(11)
     for trial in range(40):
         n = int(rng.integers(2, 40))
@@ -369,7 +381,7 @@ def test_fast_equals_reference_on_random_multigraphs():
         pairs = np.stack([a, b], axis=1)
         lengths = rng.integers(0, 6, m).astype(float) if trial % 2 else rng.random(m)
         hard = None if trial % 3 == 0 else rng.random(m) < rng.random() * 0.6
-        np.testing.assert_array_equal(bond_levels(pairs, lengths, n, hard),
+        np.testing.assert_array_equal(bond_levels(pairs, lengths, n, hard, on_cpu=on_cpu),
                                       reference_levels(pairs, lengths, n, hard), err_msg=f"trial {trial}")
 
 

@@ -1,6 +1,7 @@
 """Hierarchical grouping of the gap springs and the per-bond strength it gives (paper 3.2, section 4).
 
-Pure numpy/scipy; no Taichi here. docs/method.md §8 and §10 state the method; this module fixes
+numpy/scipy, and for big walls on a CPU the loop over the levels as one Taichi kernel
+(sim/fracture/grouping_kernels.py, the same levels). docs/method.md §8 and §10 state the method; this module fixes
 every rule that the paper leaves open, so the result is unique for any input:
 
 * **Visiting order.** Bonds are visited from shortest to longest, ties by bond index (the order of
@@ -171,7 +172,7 @@ def _greedy_match(ca: np.ndarray, cb: np.ndarray, n_clusters: int) -> np.ndarray
     return out
 
 
-def bond_levels(bond_pairs, bond_lengths, n_elements, hard=None) -> np.ndarray:
+def bond_levels(bond_pairs, bond_lengths, n_elements, hard=None, on_cpu: bool | None = None) -> np.ndarray:
     """Hierarchy level h_i >= 0 of every bond (paper 3.2 and section 4; docs/method.md §8 and §10).
 
     bond_pairs: (M, 2) integer element indices (in 0..n_elements-1, no bond from an element to
@@ -179,7 +180,9 @@ def bond_levels(bond_pairs, bond_lengths, n_elements, hard=None) -> np.ndarray:
     mask of the bonds in the brittleness map's hard region (their midpoints).
 
     Returns an int64 array (M,). The exact rules (visiting order, ties, the map, bonds inside a
-    cluster) are in the module docstring. Raises ValueError on malformed input.
+    cluster) are in the module docstring. Raises ValueError on malformed input. `on_cpu`: the
+    loop over the levels as a Taichi kernel (the same levels; None: where Taichi runs on a CPU,
+    for walls from sim.runtime.CPU_KERNELS_MIN_ELEMENTS elements).
     """
     pairs, lengths, n, hard = _check_inputs(bond_pairs, bond_lengths, n_elements, hard)
     m = len(pairs)
@@ -202,6 +205,13 @@ def bond_levels(bond_pairs, bond_lengths, n_elements, hard=None) -> np.ndarray:
     if rem.size == 0:
         return levels
     nc = max(n, 1)
+    if on_cpu is None:
+        from sim.runtime import cpu_kernels_for
+        on_cpu = cpu_kernels_for(n)
+    if on_cpu:  # the same loop in one compiled pass per level (sim/fracture/grouping_kernels.py)
+        from sim.fracture.grouping_kernels import bond_levels_on_cpu
+        bond_levels_on_cpu(rem, ca, cb, h, by_element, nc, levels)
+        return levels
     while True:
         inside = ca == cb
         if inside.any():
