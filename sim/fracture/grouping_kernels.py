@@ -3,7 +3,7 @@ CPU: the same rules step by step, integers only, so the same levels to the bit.
 
 numpy pays a few vectorised passes per level, and a wall long in one direction has thousands of
 levels: a small cluster waits a level for each one matched before it along the wall (the 244 m
-wall of 10^6 elements: 2616 levels, 16.5 s). Here a level costs one pass over the bonds left.
+wall of 10^6 elements: its highest level is 2617; 13-16.5 s). Here a level costs one pass over the bonds left.
 """
 
 import numpy as np
