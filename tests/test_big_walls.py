@@ -48,6 +48,26 @@ def test_stratified_packing_has_no_overlap_and_is_deterministic(packed_8k, on_co
     assert np.abs(packed.positions - packed_8k.positions).max() < 1e-3 * R
 
 
+@pytest.mark.parametrize("on_cores", [False, True], ids=["numpy", "taichi"])
+def test_coincident_centres_are_pushed_apart(monkeypatch, on_cores):
+    """Two centres drawn on the same spot get a seeded random direction (the kernel's sweep hands
+    that one to numpy's), and the packing still ends with no overlap."""
+    import sim.build.packing as packing
+    if on_cores:
+        _on_cpu()
+    drawn = packing._stratified
+
+    def on_top(count, lo, hi, rng):
+        pos = drawn(count, lo, hi, rng)
+        pos[1] = pos[0]
+        return pos
+
+    monkeypatch.setattr(packing, "_stratified", on_top)
+    lo, hi = wall_box(4000)
+    packed = pack_box(4000, R, lo, hi, seed=3, method="stratified", on_cores=on_cores)
+    assert packed.removed == 0 and packed.min_distance >= 2 * R * (1 - 1e-8)
+
+
 def test_the_packing_kernels_candidates_are_the_k_d_trees_pairs(packed_8k):
     from scipy.spatial import cKDTree
     from sim.build.packing_kernels import Sweeps

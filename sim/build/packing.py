@@ -95,6 +95,12 @@ def _pushes(pos, pairs, diameter, factor, rng):
     return (0.5 * factor * (diameter - dist) / dist)[:, None] * d
 
 
+def _summed_pushes(pairs, push, count):
+    """(count, 3) each element's displacement: + the pushes of the pairs it ends, - those it starts."""
+    return np.stack([np.bincount(pairs[:, 1], push[:, k], count) - np.bincount(pairs[:, 0], push[:, k], count)
+                     for k in range(3)], axis=1)
+
+
 def _relax(pos, radius, lo, hi, rng, max_iterations, tolerance):
     diameter = 2.0 * radius
     target = diameter * (1.0 - tolerance)
@@ -149,8 +155,7 @@ def _relax_listed(pos, radius, lo, hi, rng, max_iterations, tolerance):
         push = _pushes(pos, pairs, diameter, STRATIFIED_PUSH, rng)
         moved = np.zeros(count, dtype=bool)
         moved[pairs.ravel()] = True
-        delta = np.stack([np.bincount(pairs[:, 1], push[:, k], count) - np.bincount(pairs[:, 0], push[:, k], count)
-                          for k in range(3)], axis=1)
+        delta = _summed_pushes(pairs, push, count)
         pos[moved] = np.clip(pos[moved] + delta[moved], lo, hi)
         drift = pos[moved] - reference[moved]
         if np.einsum("ij,ij->i", drift, drift).max() > (0.5 * skin) ** 2:
@@ -180,9 +185,7 @@ def _relax_listed_on_cores(pos, radius, lo, hi, rng, max_iterations, tolerance):
             d = pos[candidates[:, 1]] - pos[candidates[:, 0]]
             pairs = candidates[np.einsum("ij,ij->i", d, d) < target2]
             push = _pushes(pos, pairs, diameter, STRATIFIED_PUSH, rng)
-            delta = np.stack([np.bincount(pairs[:, 1], push[:, k], len(pos)) - np.bincount(pairs[:, 0], push[:, k], len(pos))
-                              for k in range(3)], axis=1)
-            out = np.clip(pos + delta, lo, hi)
+            out = np.clip(pos + _summed_pushes(pairs, push, len(pos)), lo, hi)
             drift2 = float(np.einsum("ij,ij->i", out - reference, out - reference).max())
         pos, out = out, pos
         if drift2 > (0.5 * skin) ** 2:
