@@ -443,7 +443,7 @@ def test_the_static_solve_on_every_core_gives_the_one_core_solution_and_the_same
     twice = [StaticSolve(model, g) for _ in range(2)]
     assert np.array_equal(twice[0].u, twice[1].u) and np.array_equal(twice[0].theta, twice[1].theta)
     parallel = StaticSolve(model, g, rtol=1e-9, with_contacts=False).u
-    monkeypatch.setattr(kernels, "available", lambda: False)  # pyamg's sweeps, scipy's product
+    monkeypatch.setattr(kernels, "available", lambda n_elements: False)  # pyamg's sweeps, scipy's product
     serial = StaticSolve(model, g, rtol=1e-9, with_contacts=False).u
     assert np.abs(parallel - serial).max() < 1e-6 * np.abs(serial).max()
     assert not np.array_equal(parallel, serial)  # the two really are different code

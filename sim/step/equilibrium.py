@@ -57,9 +57,8 @@ def _scale_blocks(matrix, scale, chunk: int = 1 << 20):
     time: no second copy of K (4 GB at 10^6 elements). On every core where Taichi runs on a CPU
     (sim/step/equilibrium_kernels.py; 10^6 elements: 5.6 s in numpy), for walls from
     sim.runtime.CPU_KERNELS_MIN_ELEMENTS on."""
-    import sim.runtime as runtime
     from sim.step import equilibrium_kernels
-    if equilibrium_kernels.available() and len(scale) >= runtime.CPU_KERNELS_MIN_ELEMENTS:
+    if equilibrium_kernels.available(len(scale)):
         equilibrium_kernels.scale_blocks(matrix, scale)
         return
     row = np.repeat(np.arange(len(scale)), np.diff(matrix.indptr))
@@ -175,10 +174,8 @@ def parallel_sweeps(scaled):
     """The finest level's sweeps and products on Taichi's CPU threads
     (sim/step/equilibrium_kernels.py), or None where Taichi is not running on a CPU or the wall is
     smaller than sim.runtime.CPU_KERNELS_MIN_ELEMENTS."""
-    import sim.runtime as runtime
     from sim.step import equilibrium_kernels
-    big = scaled.shape[0] // 6 >= runtime.CPU_KERNELS_MIN_ELEMENTS  # a wall that repays their compilation
-    return equilibrium_kernels.BlockSweeps(scaled) if equilibrium_kernels.available() and big else None
+    return equilibrium_kernels.BlockSweeps(scaled) if equilibrium_kernels.available(scaled.shape[0] // 6) else None
 
 
 class StaticSolve:

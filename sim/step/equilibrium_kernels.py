@@ -129,10 +129,11 @@ def _invert(data: blocks_array, diagonal: index_array, dinv: blocks_array):
                 dinv[i, r, c] = inv[r, c]
 
 
-def available() -> bool:
-    """Whether Taichi runs on a CPU here (on a GPU every call would copy K to the device)."""
-    from sim.runtime import runs_on_cpu
-    return runs_on_cpu()
+def available(n_elements: int) -> bool:
+    """Whether a wall of `n_elements` is solved on these kernels (`sim.runtime.cpu_kernels_for`:
+    Taichi runs on a CPU, where they read K in place, and the wall repays their compilation)."""
+    from sim.runtime import cpu_kernels_for
+    return cpu_kernels_for(n_elements)
 
 
 class BlockSweeps:
