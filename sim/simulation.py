@@ -96,12 +96,7 @@ class Simulation:
         # the kinetic energy every ball brings (J): what a pinched element can be given at most
         self.launched_energy_j = sum(0.5 * float(ball_mass_inertia(shot.radius_m, shot.density_kg_m3)[0])
                                      * float(np.dot(shot.velocity_m_s, shot.velocity_m_s)) for shot in scene.shots)
-        # what the start itself can give an element: its initial speed, or all the elastic energy
-        # stored at t = 0 (initial overlaps, the settled wall's load) put into the lightest element
-        e = self.energies()
-        elastic = max(0.0, e["bond_j"] + e["contact_j"])
-        self.initial_speed_scale_m_s = max(float(np.linalg.norm(model.elem_vel0, axis=1).max(initial=0.0)),
-                                           math.sqrt(2.0 * elastic / float(model.elem_mass.min())))
+        self._initial_speed_scale_m_s = None  # taken when first asked for (initial_speed_scale_m_s)
 
     def close(self):
         """Give the Taichi fields and compiled kernels back for the next simulation of the same
@@ -162,17 +157,48 @@ class Simulation:
         """The `sim.step.debris.Debris` while debris are on, else None."""
         return self._debris if self.debris_enabled else None
 
-    def speed_limit_m_s(self) -> float:
+    @property
+    def initial_speed_scale_m_s(self) -> float:
+        """What the start itself can give an element (m/s): its initial speed, or all the elastic
+        energy stored at t = 0 (initial overlaps, the settled wall's load) put into the lightest
+        element. Taken on the first call, from the start's pose: the host energies cost 13 s at 10^6
+        elements, and a healthy run never needs them (see check_health)."""
+        if self._initial_speed_scale_m_s is None:
+            from sim.measure.energy import energies
+            e = energies(self.model, self._start_arrays())
+            elastic = max(0.0, e["bond_j"] + e["contact_j"])
+            self._initial_speed_scale_m_s = max(
+                float(np.linalg.norm(self.model.elem_vel0, axis=1).max(initial=0.0)),
+                math.sqrt(2.0 * elastic / float(self.model.elem_mass.min())))
+        return self._initial_speed_scale_m_s
+
+    def _start_arrays(self) -> dict:
+        """The state at t = 0, as much of it as `energies` reads: the settled pose (or the packing),
+        every bond and anchor intact (State.reset), no ball launched yet."""
+        md = self.model
+        identity = np.tile([1.0, 0.0, 0.0, 0.0], (md.n_elements, 1))  # State.reset's orientations
+        pose = self._settled_pose or {"elem_pos": md.elem_pos0.astype(self.state.np_position), "elem_quat": identity}
+        anchored = np.zeros(md.n_elements, dtype=bool)
+        anchored[md.anchor_elem] = True
+        return {"elem_pos": pose["elem_pos"], "elem_quat": pose["elem_quat"], "elem_vel": md.elem_vel0,
+                "elem_omega": md.elem_omega0, "bond_intact": np.ones(md.n_bonds, dtype=bool),
+                "elem_anchored": anchored, "ball_active": np.zeros(0, dtype=bool), "ball_pos": np.zeros((0, 3)),
+                "ball_radius": np.zeros(0)}
+
+    def speed_limit_m_s(self, with_start: bool = True) -> float:
         """No element of a healthy run moves faster than this: the faster of 3 x the fastest ball
         launched (a light body struck by a heavy one leaves at up to 2 x its speed) and the lightest
         element carrying the kinetic energy of every ball launched, or the start's own speed scale;
         plus a free fall from FREE_FALL_M, plus 1 m/s. The energy is the bound that holds: an element
         pinched between a ball and the floor is shot out at 78 m/s by a 15 m/s steel ball, at any
         step (tests/test_stability.py), and the app read that as a blow-up. An unstable step pumps
-        energy in without end, so it still passes this within a few frames."""
+        energy in without end, so it still passes this within a few frames. with_start=False
+        leaves the start's speed scale out: a lower limit that costs nothing, past which
+        check_health asks for the full one."""
         g = float(np.linalg.norm(self.scene.sim.gravity_m_s2))
         pinched = math.sqrt(2.0 * self.launched_energy_j / float(self.model.elem_mass.min()))
-        fastest = max(3.0 * self.fastest_launch_m_s, pinched, 3.0 * self.initial_speed_scale_m_s)
+        fastest = max(3.0 * self.fastest_launch_m_s, pinched,
+                      3.0 * (self.initial_speed_scale_m_s if with_start else 0.0))
         return fastest + math.sqrt(2.0 * g * FREE_FALL_M) + 1.0
 
     def check_health(self):
@@ -199,7 +225,9 @@ class Simulation:
                 f"overlap deeply or balls pile up, so contacts were missed; reduce sim.neighbour_skin_radii or the "
                 f"initial overlaps", st.steps, {"neighbour overflow": overflow})
         speed = np.linalg.norm(vel, axis=1)
-        limit = self.speed_limit_m_s()
+        limit = self.speed_limit_m_s(with_start=False)  # the start's part only where it matters: the same answer
+        if speed.max(initial=0.0) > limit:
+            limit = self.speed_limit_m_s()
         fast = np.flatnonzero(speed > limit)
         if len(fast) and not bad:
             raise SimulationDiverged(

@@ -65,6 +65,30 @@ def test_check_health_names_the_element():
     assert sim.speed_limit_m_s() == pytest.approx(pinched + (2 * 9.81 * 10) ** 0.5 + 1, rel=1e-3)
 
 
+@pytest.mark.parametrize("sets", [[], ["wall.settle_s=0.02", "shots=[]"]], ids=["packed", "settled"])
+def test_the_start_speed_scale_is_taken_late_from_the_start(sets):
+    """The start's elastic energy in the lightest element, taken from the start's pose when first
+    needed (13 s of host work at 10^6 elements): the same value as from the state at t = 0, and
+    check_health stops the same speeds with it."""
+    sim = Simulation.from_scene(load_scene(TINY, sets))
+    e = sim.energies()  # the state at t = 0
+    expected = (2.0 * (e["bond_j"] + e["contact_j"]) / sim.model.elem_mass.min()) ** 0.5
+    assert sim._initial_speed_scale_m_s is None  # not taken at the start
+    assert sim.initial_speed_scale_m_s == expected
+    if sets:  # no ball: the settled wall's load sets the limit, above the limit without it
+        low, high = sim.speed_limit_m_s(with_start=False), sim.speed_limit_m_s()
+        assert high > low + 0.3
+        sim._initial_speed_scale_m_s = None
+        vel = sim.state.elem_vel.to_numpy()
+        vel[3] = [0.0, 0.0, 0.5 * (low + high)]
+        sim.state.elem_vel.from_numpy(vel)
+        sim.check_health()  # above the limit without the start, below the limit with it
+        vel[3] = [0.0, 0.0, high + 0.1]
+        sim.state.elem_vel.from_numpy(vel)
+        with pytest.raises(SimulationDiverged, match=r"element 3 moves at"):
+            sim.check_health()
+
+
 def test_an_element_pinched_between_a_ball_and_the_floor_is_no_blow_up(tmp_path):
     """A lone element on the floor under a falling 0.08 m steel ball at 15 m/s is squeezed out at
     ~78 m/s, 5x the ball's speed, at any time step: the soft contacts' physics, not a divergence
