@@ -163,7 +163,9 @@ def build_model(scene: Scene, with_cells: bool = True, progress=None) -> Model:
     anchors = np.zeros(0, dtype=np.int64)
     if scene.wall is not None and scene.wall.anchor_height_m > 0:
         anchors = np.flatnonzero(pos[:, 1] - box_lo[1] <= scene.wall.anchor_height_m)
-    info = {"min_centre_distance_m": min_centre_distance(pos), "elements_requested": packing.requested if packing else len(pos),
+    # a packing's centres are pos in another order: its distance is theirs (a k-d tree: 1.5 s at 10^6)
+    closest = packing.min_distance if packing else min_centre_distance(pos)
+    info = {"min_centre_distance_m": closest, "elements_requested": packing.requested if packing else len(pos),
             "build_phases_s": phases}
     if packing:
         info.update(packing_iterations=packing.iterations, elements_removed=packing.removed)
