@@ -447,3 +447,36 @@ def test_the_static_solve_on_every_core_gives_the_one_core_solution_and_the_same
     serial = StaticSolve(model, g, rtol=1e-9, with_contacts=False).u
     assert np.abs(parallel - serial).max() < 1e-6 * np.abs(serial).max()
     assert not np.array_equal(parallel, serial)  # the two really are different code
+
+
+def test_the_multigrid_is_pyamgs_on_aggregates_taken_once(tall_model):
+    """sim/step/multigrid.py: the first hierarchy is pyamg's smoothed_aggregation_solver with
+    AMG_OPTIONS (three levels here), and a later one keeps the aggregates and makes R A P of the
+    changed K."""
+    import pyamg
+    from scipy.sparse import bsr_matrix
+    from sim.step.equilibrium import AMG_OPTIONS, COARSE_LU, scaled_system
+    from sim.step.multigrid import Multigrid
+    model = tall_model
+    model._stiffness = None
+    scaled, _, _, modes = scaled_system(model, model.scene.sim.gravity_m_s2)
+    smoothers = AMG_OPTIONS["presmoother"], AMG_OPTIONS["postsmoother"]
+    reference = pyamg.smoothed_aggregation_solver(scaled, B=modes, max_coarse=40, coarse_solver=("splu", COARSE_LU),
+                                                  **AMG_OPTIONS)
+    multigrid = Multigrid(scaled, modes, max_coarse=40)
+    ours = multigrid.hierarchy(scaled, *smoothers, ("splu", COARSE_LU))
+    assert len(ours.levels) == len(reference.levels) == 3
+    for mine, theirs in zip(ours.levels, reference.levels):
+        assert abs(mine.A - theirs.A).max() <= 1e-12 * abs(theirs.A).max()
+        if hasattr(theirs, "P"):
+            assert abs(mine.P - theirs.P).max() == 0 and abs(mine.R - theirs.R).max() == 0
+    b = np.random.default_rng(2).standard_normal(scaled.shape[0])
+    x, y = ours.aspreconditioner()(b), reference.aspreconditioner()(b)
+    assert np.abs(x - y).max() < 1e-9 * np.abs(y).max()
+
+    changed = bsr_matrix((scaled.data * np.linspace(1.0, 2.0, len(scaled.data))[:, None, None], scaled.indices,
+                          scaled.indptr), shape=scaled.shape)
+    later = multigrid.hierarchy(changed, *smoothers, ("splu", COARSE_LU))
+    coarse = ours.levels[0].R @ changed @ ours.levels[0].P
+    assert abs(later.levels[1].A - coarse).max() <= 1e-12 * abs(coarse).max()
+    assert abs(later.levels[1].A - ours.levels[1].A).max() > 1e-3 * abs(coarse).max()  # not the first K's

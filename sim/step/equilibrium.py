@@ -7,8 +7,9 @@ bonds', twists' and anchors' stiffness (sim/build/stiffness.py), f the elements'
 contacts the sag presses together and the floor under the bottom band join it as compression-only
 springs (sim/step/equilibrium_contacts.py). K is symmetric positive definite. What the
 linearisation leaves (second order in the rotations) the settle removes with one Newton step on the
-engine's own forces (`StaticSolve.correction`, sim/step/settle.py). The multigrid's finest level
-is smoothed, and multiplied by K, on every core (sim/step/equilibrium_kernels.py).
+engine's own forces (`StaticSolve.correction`, sim/step/settle.py). The multigrid's aggregates
+are taken once per wall (sim/step/multigrid.py); its finest level is smoothed, and multiplied by
+K, on every core (sim/step/equilibrium_kernels.py).
 """
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ import numpy as np
 
 from sim.build.blas import one_blas_thread
 from sim.build.pages import small_pages
+from sim.step.multigrid import Multigrid
 
 
 # the coarsest multigrid level keeps up to 1/16 of the elements as aggregates (6 dof each), at
@@ -134,18 +136,18 @@ def v_cycle(hierarchy, sweeps=None):
     return LinearOperator(levels[0].A.shape, matvec=lambda b: cycle(0, np.ravel(b)), dtype=levels[0].A.dtype)
 
 
-def _hierarchy(scaled, modes, n_elements, sweeps=None):
-    """A multigrid hierarchy of the scaled system as it is now. pyamg caches the block diagonal's
-    inverse on the matrix object it is given: a fresh object over the same arrays, so a later
-    hierarchy sees a changed K. With `sweeps`, pyamg does not smooth the finest level (they do)."""
-    import pyamg
+def _hierarchy(scaled, multigrid, sweeps=None):
+    """A multigrid hierarchy of the scaled system as it is now, on the wall's aggregates
+    (sim/step/multigrid.py). pyamg caches the block diagonal's inverse on the matrix object it is
+    given: a fresh object over the same arrays, so a later hierarchy sees a changed K. With
+    `sweeps`, pyamg does not smooth the finest level (they do)."""
     from scipy.sparse import bsr_matrix
     matrix = bsr_matrix((scaled.data, scaled.indices, scaled.indptr), shape=scaled.shape, copy=False)
-    options = dict(AMG_OPTIONS)
+    pre, post = AMG_OPTIONS["presmoother"], AMG_OPTIONS["postsmoother"]
     if sweeps is not None:
         sweeps.refresh()
-        options.update(presmoother=[None, AMG_OPTIONS["presmoother"]], postsmoother=[None, AMG_OPTIONS["postsmoother"]])
-    return pyamg.smoothed_aggregation_solver(matrix, B=modes, **coarse_options(n_elements), **options)
+        pre, post = [None, pre], [None, post]
+    return multigrid.hierarchy(matrix, pre, post, ("splu", COARSE_LU))
 
 
 def _solve(scaled, hierarchy, rhs, start, rtol, maxiter: int = 2000, strict: bool = True, sweeps=None):
@@ -198,10 +200,12 @@ class StaticSolve:
         sweeps = parallel_sweeps(scaled)
         q = None
         with one_blas_thread():
+            multigrid = Multigrid(scaled, modes, coarse_options(n)["max_coarse"])
             for round_ in range(ACTIVE_SET_ROUNDS + 1):
-                # a new hierarchy each round: the last one, with the springs changed under it, took
-                # 33 iterations where a fresh one took 12 (10^5 wall, 4 % of the springs changed)
-                hierarchy = _hierarchy(scaled, modes, n, sweeps)
+                # new coarse operators each round: the last ones, with the springs changed under
+                # them, took 33 iterations where fresh ones took 12 (10^5 wall, 4 % of the springs
+                # changed); the aggregates stay the first round's
+                hierarchy = _hierarchy(scaled, multigrid, sweeps)
                 load = rhs if springs is None else rhs + springs.load()
                 tol = PREDICT_RTOL if springs is not None and round_ == 0 else rtol
                 q, iterations = _solve(scaled, hierarchy, load, q, tol, sweeps=sweeps)
