@@ -45,7 +45,7 @@ def bond_angles_np(pos, quat, pairs, attach):
     db = quat_rotate_np(quat_conj_np(quat[b]), -d)
 
     def angle(u, v):
-        return np.arctan2(np.linalg.norm(np.cross(u, v), axis=-1), np.sum(u * v, axis=-1))
+        return np.arctan2(np.linalg.norm(_cross(u, v), axis=-1), np.sum(u * v, axis=-1))
 
     bend = np.maximum(angle(attach[:, 0], da), angle(attach[:, 1], db))
     return bend, bond_twist_np(quat, pairs, attach)
