@@ -7,7 +7,8 @@ hierarchy for each round of its contact active set (sim/step/equilibrium.py). A 
 aggregates and prolongators once, from the first K, and each later `hierarchy` only makes the
 coarse operators again (and pyamg its coarse factorisation). The 10^6 wall's static solve, old
 and new alternating in one process: 60.3 / 62.3 -> 59.8 / 57.1 s, the same iterations (6 + 9).
-Its R A P takes ~2.2 s in either order, and as long on two threads (their page faults).
+Its R A P takes ~2.2 s in either order, and longer with its rows split between two threads
+(A P: 2.1-2.9 s against 1.7-1.8 s; their page faults), so it runs on one.
 
 The options are the ones `AMG_OPTIONS` gives pyamg: symmetric strength (theta = 0), standard
 aggregation, the rigid modes as candidates as they are, unsmoothed prolongation, R = P^T.
