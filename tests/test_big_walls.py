@@ -455,16 +455,16 @@ def test_the_multigrid_is_pyamgs_on_aggregates_taken_once(tall_model):
     changed K."""
     import pyamg
     from scipy.sparse import bsr_matrix
-    from sim.step.equilibrium import AMG_OPTIONS, COARSE_LU, scaled_system
+    from sim.step.equilibrium import AMG_OPTIONS, COARSE_SOLVER, scaled_system
     from sim.step.multigrid import Multigrid
     model = tall_model
     model._stiffness = None
     scaled, _, _, modes = scaled_system(model, model.scene.sim.gravity_m_s2)
     smoothers = AMG_OPTIONS["presmoother"], AMG_OPTIONS["postsmoother"]
-    reference = pyamg.smoothed_aggregation_solver(scaled, B=modes, max_coarse=40, coarse_solver=("splu", COARSE_LU),
+    reference = pyamg.smoothed_aggregation_solver(scaled, B=modes, max_coarse=40, coarse_solver=COARSE_SOLVER,
                                                   **AMG_OPTIONS)
     multigrid = Multigrid(scaled, modes, max_coarse=40)
-    ours = multigrid.hierarchy(scaled, *smoothers, ("splu", COARSE_LU))
+    ours = multigrid.hierarchy(scaled, *smoothers, COARSE_SOLVER)
     assert len(ours.levels) == len(reference.levels) == 3
     for mine, theirs in zip(ours.levels, reference.levels):
         assert abs(mine.A - theirs.A).max() <= 1e-12 * abs(theirs.A).max()
@@ -476,7 +476,7 @@ def test_the_multigrid_is_pyamgs_on_aggregates_taken_once(tall_model):
 
     changed = bsr_matrix((scaled.data * np.linspace(1.0, 2.0, len(scaled.data))[:, None, None], scaled.indices,
                           scaled.indptr), shape=scaled.shape)
-    later = multigrid.hierarchy(changed, *smoothers, ("splu", COARSE_LU))
+    later = multigrid.hierarchy(changed, *smoothers, COARSE_SOLVER)
     coarse = ours.levels[0].R @ changed @ ours.levels[0].P
     assert abs(later.levels[1].A - coarse).max() <= 1e-12 * abs(coarse).max()
     assert abs(later.levels[1].A - ours.levels[1].A).max() > 1e-3 * abs(coarse).max()  # not the first K's

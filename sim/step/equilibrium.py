@@ -86,12 +86,13 @@ def scaled_system(model, gravity):
 # pivoting, minimum degree on A + A^T), 10^5 wall: 0.82 s and 16 ms a solve against 1.35 s and
 # 25 ms with the default column ordering (10.3e6 against 18.5e6 factor entries)
 COARSE_LU = dict(permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+COARSE_SOLVER = ("splu", COARSE_LU)  # in pyamg's form
 
 
 def coarse_options(n_elements: int) -> dict:
     """The coarse level: at most COARSE_FRACTION of the elements as aggregates, solved directly."""
     return dict(max_coarse=int(np.clip(COARSE_FRACTION * n_elements, COARSE_MIN, COARSE_MAX)),
-                coarse_solver=("splu", COARSE_LU))
+                coarse_solver=COARSE_SOLVER)
 
 
 # CG's relative residual on the scaled system. The linear model is itself only first order in the
@@ -147,7 +148,7 @@ def _hierarchy(scaled, multigrid, sweeps=None):
     if sweeps is not None:
         sweeps.refresh()
         pre, post = [None, pre], [None, post]
-    return multigrid.hierarchy(matrix, pre, post, ("splu", COARSE_LU))
+    return multigrid.hierarchy(matrix, pre, post, COARSE_SOLVER)
 
 
 def _solve(scaled, hierarchy, rhs, start, rtol, maxiter: int = 2000, strict: bool = True, sweeps=None):
