@@ -15,6 +15,14 @@ PRECISIONS = {"f32": ti.f32, "f64": ti.f64}
 # suite's Vulkan probe, the offscreen probe, the export viewer) pass the same 1 << 30: with the
 # default, each test run trimmed the cache back to ~100 MB
 OFFLINE_CACHE_BYTES = 1 << 30
+# SHATTERBOX_QUICK_COMPILE=1 compiles CPU kernels without Taichi's CFG optimisation (store-to-load
+# forwarding and dead-store elimination over the whole kernel), which is half of a cold compile of
+# the step kernel: the default scene's first frame took 13.3 s against 27.8 s with an empty cache,
+# and its steps were 2-4 % slower (2026-12-18, 2-core machine). The test suite compiles ~36
+# structures' step kernels in a clean checkout, so it sets this (tests/conftest.py); a user's
+# runs keep the optimised kernels. Vulkan keeps the optimisation: its slower shaders cost
+# software Vulkan more than the compile saves
+QUICK_COMPILE_ENV = "SHATTERBOX_QUICK_COMPILE"
 
 
 def current_arch() -> str | None:
@@ -63,6 +71,8 @@ def init_taichi(arch: str = "cpu", precision: str = "f32", *, force: bool = Fals
     # SHATTERBOX_CPU_THREADS: for running several simulations side by side; otherwise the cores
     # this process may use (Taichi counts the machine's, which a container's quota may not give)
     options = {"cpu_max_num_threads": env_threads("SHATTERBOX_CPU_THREADS") or usable_cpu_count()}
+    if arch == "cpu" and os.environ.get(QUICK_COMPILE_ENV, "").strip() == "1":
+        options["cfg_optimization"] = False
     ti.init(arch=getattr(ti, ARCHES[arch]), default_fp=fp, default_ip=ti.i32, random_seed=0,
             offline_cache=True, offline_cache_max_size_of_files=OFFLINE_CACHE_BYTES, log_level=ti.WARN, **options)
     return current_arch()

@@ -1,10 +1,13 @@
 """The engine's shape: workspaces reuse compiled kernels, States are interchangeable, and the
 scene is never written at run time (sim/step/workspace.py, state.py, control.py)."""
 import math
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
-from conftest import SCENES, cpu_only
+from conftest import ROOT, SCENES, cpu_only
 
 from sim import Simulation, load_scene
 from sim.step.workspace import POOL, bond_capacity
@@ -74,6 +77,37 @@ def test_saved_state_replays_bit_for_bit(arch):
     for key in ("elem_pos", "elem_vel", "elem_quat", "elem_omega"):
         np.testing.assert_array_equal(again[key], end[key], err_msg=key)
     assert again["time_s"] == end["time_s"]
+
+
+@cpu_only
+def test_the_suites_quick_compile_steps_as_the_optimised_kernels(arch, tmp_path):
+    """The suite compiles CPU kernels without Taichi's CFG optimisation (SHATTERBOX_QUICK_COMPILE,
+    tests/conftest.py); users' runs compile with it. A ball breaking the tiny wall for 4 frames
+    in a process with the optimised kernels gives what the suite's kernels give here (the same
+    arithmetic in another order, so to rounding, not to the bit: a few bonds on the edge may go
+    the other way)."""
+    assert os.environ.get("SHATTERBOX_QUICK_COMPILE") == "1"
+    frames, scene = 4, SCENES / "tiny_wall.toml"
+    code = ("import sys, numpy as np; from sim import Simulation, load_scene; "
+            "sim = Simulation.from_scene(load_scene(sys.argv[1]), arch='cpu'); "
+            f"[sim.step_frame() for _ in range({frames})]; s = sim.state.to_numpy(); "
+            "np.savez(sys.argv[2], elem_pos=s['elem_pos'], bond_intact=s['bond_intact'])")
+    run = subprocess.run([sys.executable, "-c", code, str(scene), str(tmp_path / "optimised.npz")], cwd=ROOT,
+                         env=dict(os.environ, SHATTERBOX_QUICK_COMPILE="0"), capture_output=True, text=True,
+                         timeout=600)
+    assert run.returncode == 0, run.stderr[-2000:]
+    optimised = np.load(tmp_path / "optimised.npz")
+    sim = Simulation.from_scene(load_scene(scene), arch=arch)
+    for _ in range(frames):
+        sim.step_frame()
+    quick = sim.state.to_numpy()
+    broken = (~quick["bond_intact"]).sum()
+    assert broken > 50  # the impact is under way
+    assert abs(int((~optimised["bond_intact"]).sum()) - int(broken)) <= 0.05 * broken
+    moved = np.linalg.norm(quick["elem_pos"] - sim.initial_pos, axis=1).max()
+    apart = np.linalg.norm(optimised["elem_pos"] - quick["elem_pos"], axis=1)
+    assert moved > 0.01 and apart.max() < 0.05 * moved  # 1e-3 of it here: chaos grows the rounding
+    assert np.median(apart) < 1e-4  # 3.5e-6 m here
 
 
 @cpu_only
