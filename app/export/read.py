@@ -1,10 +1,15 @@
-"""Reading exported files back, through the formats' own libraries (pygltflib, usd-core): the
-element poses per frame and the world-space triangles of a frame. The tests match them against
-the trajectory; `examples/view_export.py` draws a frame from them.
+"""Reading exported files back: the element poses per frame and the world-space triangles of a
+frame. The tests match them against the trajectory; `examples/view_export.py` draws a frame from
+them. A glTF file is read as what the format is, JSON and a binary buffer (pygltflib's decoding
+into its dataclasses took 13 s for the default wall's 41,000 JSON objects, the rest of reading it
+0.1 s); USD through usd-core. The Khronos glTF-Validator and usd-core's checks judge the files
+themselves (app/export/check.py).
 """
 from __future__ import annotations
 
+import json
 import re
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -14,18 +19,48 @@ _DTYPES = {5126: np.float32, 5123: np.uint16, 5125: np.uint32}
 _ELEMENT = re.compile(r"element_(\d+)$")
 
 
+class _Json(dict):
+    """A glTF JSON object read as the specification names it: `node.mesh` or `node["mesh"]`, None
+    where the file leaves a property out."""
+
+    def __getattr__(self, name):
+        return self.get(name)
+
+    @classmethod
+    def wrap(cls, value):
+        if isinstance(value, dict):
+            return cls({k: cls.wrap(v) for k, v in value.items()})
+        if isinstance(value, list):
+            return [cls.wrap(v) for v in value]
+        return value
+
+
+GLB_MAGIC, GLB_JSON, GLB_BIN = 0x46546C67, 0x4E4F534A, 0x004E4942  # "glTF", "JSON", "BIN\0"
+
+
+def _read_gltf(path: Path) -> tuple[_Json, bytes]:
+    """(the JSON document, the binary buffer) of a .glb (its two chunks) or a .gltf (the buffer
+    in the file its uri names, beside it)."""
+    data = path.read_bytes()
+    if len(data) >= 12 and struct.unpack_from("<I", data)[0] == GLB_MAGIC:
+        chunks, at = {}, 12
+        while at + 8 <= len(data):
+            length, kind = struct.unpack_from("<II", data, at)
+            chunks[kind] = data[at + 8:at + 8 + length]
+            at += 8 + length
+        return _Json.wrap(json.loads(chunks[GLB_JSON])), chunks.get(GLB_BIN, b"")
+    doc = _Json.wrap(json.loads(data))
+    return doc, (path.parent / doc.buffers[0].uri).read_bytes()
+
+
 class GltfFile:
-    """A .glb/.gltf loaded with pygltflib: accessors as numpy arrays, animation per node."""
+    """A .glb/.gltf: accessors as numpy arrays, animation per node."""
 
     def __init__(self, path):
-        import pygltflib
         self.path = Path(path)
-        self.gltf = pygltflib.GLTF2().load(str(self.path))
-        self._blob = self.gltf.binary_blob()
-        if self._blob is None:  # .gltf: the buffer is a file beside it
-            self._blob = (self.path.parent / self.gltf.buffers[0].uri).read_bytes()
+        self.gltf, self._blob = _read_gltf(self.path)
         self.channels = {}  # (node, path) -> (times, values)
-        for anim in self.gltf.animations:
+        for anim in self.gltf.animations or []:
             for ch in anim.channels:
                 s = anim.samplers[ch.sampler]
                 self.channels[(ch.target.node, ch.target.path)] = (self.accessor(s.input), self.accessor(s.output))
@@ -86,7 +121,7 @@ class GltfFile:
                                 if v_index is not None else []):
                     if v_index in mapping["variants"]:
                         material = mapping["material"]
-                colour = g.materials[material].pbrMetallicRoughness.baseColorFactor[:3]
+                colour = (g.materials[material].pbrMetallicRoughness.baseColorFactor or [1.0, 1.0, 1.0, 1.0])[:3]
                 cols.append(np.repeat(np.asarray(colour)[None], len(idx), axis=0))
         return np.concatenate(tris), np.concatenate(cols)
 
