@@ -15,13 +15,14 @@ PRECISIONS = {"f32": ti.f32, "f64": ti.f64}
 # suite's Vulkan probe, the offscreen probe, the export viewer) pass the same 1 << 30: with the
 # default, each test run trimmed the cache back to ~100 MB
 OFFLINE_CACHE_BYTES = 1 << 30
-# SHATTERBOX_QUICK_COMPILE=1 compiles CPU kernels without Taichi's CFG optimisation (store-to-load
-# forwarding and dead-store elimination over the whole kernel), which is half of a cold compile of
-# the step kernel: the default scene's first frame took 13.3 s against 27.8 s with an empty cache,
-# and its steps were 2-4 % slower (2026-12-18, 2-core machine). The test suite compiles ~36
-# structures' step kernels in a clean checkout, so it sets this (tests/conftest.py); a user's
-# runs keep the optimised kernels. Vulkan keeps the optimisation: its slower shaders cost
-# software Vulkan more than the compile saves
+# SHATTERBOX_QUICK_COMPILE=1 compiles CPU kernels without Taichi's advanced optimisations (its
+# whole-kernel CFG passes, store-to-load forwarding above all, took most of a cold compile; LLVM still
+# optimises): the default scene's first frame with an empty cache took 8.5-9.0 s against 23.1-23.4 s
+# (4 s of compiling against 18.5 s, nearly all the step kernel's), and its steps were 9-15 % slower
+# (2026-12-18, 2-core machine; CFG optimisation alone off: 13.3 s, steps 2-4 % slower). A clean
+# checkout's test suite compiles the step kernels of ~36 structures, so it sets this
+# (tests/conftest.py); a user's runs keep the optimised kernels. Vulkan keeps the optimisations:
+# its slower shaders cost software Vulkan more than the compile saves
 QUICK_COMPILE_ENV = "SHATTERBOX_QUICK_COMPILE"
 
 
@@ -72,7 +73,7 @@ def init_taichi(arch: str = "cpu", precision: str = "f32", *, force: bool = Fals
     # this process may use (Taichi counts the machine's, which a container's quota may not give)
     options = {"cpu_max_num_threads": env_threads("SHATTERBOX_CPU_THREADS") or usable_cpu_count()}
     if arch == "cpu" and os.environ.get(QUICK_COMPILE_ENV, "").strip() == "1":
-        options["cfg_optimization"] = False
+        options["advanced_optimization"] = False
     ti.init(arch=getattr(ti, ARCHES[arch]), default_fp=fp, default_ip=ti.i32, random_seed=0,
             offline_cache=True, offline_cache_max_size_of_files=OFFLINE_CACHE_BYTES, log_level=ti.WARN, **options)
     return current_arch()

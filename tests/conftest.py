@@ -24,10 +24,10 @@ os.environ.setdefault("LP_NUM_THREADS", "1")
 # against 360 s
 if int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")) > 1:
     os.environ.setdefault("SHATTERBOX_CPU_THREADS", "1")
-# ... and CPU kernels compiled without Taichi's CFG optimisation (sim/runtime.py): a clean checkout's
-# suite compiles the step kernels of ~36 structures, and did it in 446 s against 592 s with it (the
-# test processes and the CLI subprocesses alike). test_engine.py steps the optimised kernels once
-# against these
+# ... and CPU kernels compiled without Taichi's advanced optimisations (sim/runtime.py): a clean
+# checkout's suite compiles the step kernels of ~36 structures (the test processes and the CLI
+# subprocesses alike), and took 372 s against 592 s with them (428 s with only the CFG optimisation
+# off). test_engine.py steps the optimised kernels once against these
 os.environ.setdefault("SHATTERBOX_QUICK_COMPILE", "1")
 
 ROOT = Path(__file__).resolve().parents[1]

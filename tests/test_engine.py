@@ -81,11 +81,11 @@ def test_saved_state_replays_bit_for_bit(arch):
 
 @cpu_only
 def test_the_suites_quick_compile_steps_as_the_optimised_kernels(arch, tmp_path):
-    """The suite compiles CPU kernels without Taichi's CFG optimisation (SHATTERBOX_QUICK_COMPILE,
-    tests/conftest.py); users' runs compile with it. A ball breaking the tiny wall for 4 frames
-    in a process with the optimised kernels gives what the suite's kernels give here (the same
-    arithmetic in another order, so to rounding, not to the bit: a few bonds on the edge may go
-    the other way)."""
+    """The suite compiles CPU kernels without Taichi's advanced optimisations
+    (SHATTERBOX_QUICK_COMPILE, tests/conftest.py); users' runs compile with them. A ball breaking
+    the tiny wall for 4 frames in a process with the optimised kernels gives what the suite's
+    kernels give here (the same arithmetic in another order, so to rounding, not to the bit: a
+    few bonds on the edge may go the other way)."""
     assert os.environ.get("SHATTERBOX_QUICK_COMPILE") == "1"
     frames, scene = 4, SCENES / "tiny_wall.toml"
     code = ("import sys, numpy as np; from sim import Simulation, load_scene; "
@@ -106,7 +106,7 @@ def test_the_suites_quick_compile_steps_as_the_optimised_kernels(arch, tmp_path)
     assert abs(int((~optimised["bond_intact"]).sum()) - int(broken)) <= 0.05 * broken
     moved = np.linalg.norm(quick["elem_pos"] - sim.initial_pos, axis=1).max()
     apart = np.linalg.norm(optimised["elem_pos"] - quick["elem_pos"], axis=1)
-    assert moved > 0.01 and apart.max() < 0.05 * moved  # 1e-3 of it here: chaos grows the rounding
+    assert moved > 0.01 and apart.max() < 0.05 * moved  # 1.2e-3 of it here: chaos grows the rounding
     assert np.median(apart) < 1e-4  # 3.5e-6 m here
 
 

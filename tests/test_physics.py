@@ -264,7 +264,7 @@ def test_ball_rests_on_the_floor_at_static_equilibrium(arch):
     # settle quickly; the step bound counts this dashpot on the light element too (c dt / m < 2)
     scene.floor.damping_normal_n_s_m = 2000.0
     sim = make_sim(scene, arch)
-    for _ in range(10):  # 1 s
+    for _ in range(4):  # 0.4 s: twelve decay times of the damped bounce (zeta omega = 31 / s)
         sim.step_frame()
     mass = 7800.0 * 4.0 / 3.0 * math.pi * 0.1 ** 3
     expected = 0.1 - mass * 9.81 / scene.floor.stiffness_n_m
