@@ -85,19 +85,20 @@ def test_the_suites_quick_compile_steps_as_the_optimised_kernels(arch, tmp_path)
     (SHATTERBOX_QUICK_COMPILE, tests/conftest.py); users' runs compile with them. A ball breaking
     the tiny wall for 4 frames in a process with the optimised kernels gives what the suite's
     kernels give here (the same arithmetic in another order, so to rounding, not to the bit: a
-    few bonds on the edge may go the other way)."""
+    few bonds on the edge may go the other way). Without sleeping, whose code is 8 of the 21 s
+    that compiling the optimised step kernel takes."""
     assert os.environ.get("SHATTERBOX_QUICK_COMPILE") == "1"
-    frames, scene = 4, SCENES / "tiny_wall.toml"
+    frames, scene, overrides = 4, SCENES / "tiny_wall.toml", ["sim.sleep=false"]
     code = ("import sys, numpy as np; from sim import Simulation, load_scene; "
-            "sim = Simulation.from_scene(load_scene(sys.argv[1]), arch='cpu'); "
+            "sim = Simulation.from_scene(load_scene(sys.argv[1], sys.argv[3:]), arch='cpu'); "
             f"[sim.step_frame() for _ in range({frames})]; s = sim.state.to_numpy(); "
             "np.savez(sys.argv[2], elem_pos=s['elem_pos'], bond_intact=s['bond_intact'])")
-    run = subprocess.run([sys.executable, "-c", code, str(scene), str(tmp_path / "optimised.npz")], cwd=ROOT,
+    run = subprocess.run([sys.executable, "-c", code, str(scene), str(tmp_path / "optimised.npz"), *overrides], cwd=ROOT,
                          env=dict(os.environ, SHATTERBOX_QUICK_COMPILE="0"), capture_output=True, text=True,
                          timeout=600)
     assert run.returncode == 0, run.stderr[-2000:]
     optimised = np.load(tmp_path / "optimised.npz")
-    sim = Simulation.from_scene(load_scene(scene), arch=arch)
+    sim = Simulation.from_scene(load_scene(scene, overrides), arch=arch)
     for _ in range(frames):
         sim.step_frame()
     quick = sim.state.to_numpy()
@@ -106,8 +107,8 @@ def test_the_suites_quick_compile_steps_as_the_optimised_kernels(arch, tmp_path)
     assert abs(int((~optimised["bond_intact"]).sum()) - int(broken)) <= 0.05 * broken
     moved = np.linalg.norm(quick["elem_pos"] - sim.initial_pos, axis=1).max()
     apart = np.linalg.norm(optimised["elem_pos"] - quick["elem_pos"], axis=1)
-    assert moved > 0.01 and apart.max() < 0.05 * moved  # 1.2e-3 of it here: chaos grows the rounding
-    assert np.median(apart) < 1e-4  # 3.5e-6 m here
+    assert moved > 0.01 and apart.max() < 0.05 * moved  # 4e-4 of it here: chaos grows the rounding
+    assert np.median(apart) < 1e-4  # 4e-6 m here
 
 
 @cpu_only
