@@ -85,8 +85,8 @@ def test_the_suites_quick_compile_steps_as_the_optimised_kernels(arch, tmp_path)
     (SHATTERBOX_QUICK_COMPILE, tests/conftest.py); users' runs compile with them. A ball breaking
     the tiny wall for 4 frames in a process with the optimised kernels gives what the suite's
     kernels give here (the same arithmetic in another order, so to rounding, not to the bit: a
-    few bonds on the edge may go the other way). Without sleeping, whose code is 8 of the 21 s
-    that compiling the optimised step kernel takes."""
+    few bonds on the edge may go the other way). Without sleeping: the optimised step kernel
+    compiled in 12.5 s without its code against 20.7 s with it (one cold run each, 2026-12-18)."""
     assert os.environ.get("SHATTERBOX_QUICK_COMPILE") == "1"
     frames, scene, overrides = 4, SCENES / "tiny_wall.toml", ["sim.sleep=false"]
     code = ("import sys, numpy as np; from sim import Simulation, load_scene; "
