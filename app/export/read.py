@@ -1,8 +1,8 @@
 """Reading exported files back: the element poses per frame and the world-space triangles of a
 frame. The tests match them against the trajectory; `examples/view_export.py` draws a frame from
-them. A glTF file is read as what the format is, JSON and a binary buffer (pygltflib's decoding
-into its dataclasses took 13 s for the default wall's 41,000 JSON objects, the rest of reading it
-0.1 s); USD through usd-core. The Khronos glTF-Validator and usd-core's checks judge the files
+them. A glTF file is read as what the format is, JSON and a binary buffer (the default scene's
+8-frame export, 41,000 JSON objects: 1.3 s; pygltflib's decoding into its dataclasses took 13 s);
+USD through usd-core. The Khronos glTF-Validator and usd-core's checks judge the files
 themselves (app/export/check.py).
 """
 from __future__ import annotations
