@@ -22,7 +22,8 @@ OFFLINE_CACHE_BYTES = 1 << 30
 # (2026-12-18, 2-core machine; CFG optimisation alone off: 13.3 s, steps 2-4 % slower). A clean
 # checkout's test suite compiles the step kernels of ~36 structures, so it sets this
 # (tests/conftest.py); a user's runs keep the optimised kernels. Vulkan keeps the optimisations:
-# its slower shaders cost software Vulkan more than the compile saves
+# with the CFG pass off there, the suite's Vulkan tests read slower (slower shaders on software
+# Vulkan), and with all of them off 81.5 s against 88.0 s, one run each: no clear gain
 QUICK_COMPILE_ENV = "SHATTERBOX_QUICK_COMPILE"
 
 
