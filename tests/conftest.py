@@ -24,14 +24,16 @@ os.environ.setdefault("LP_NUM_THREADS", "1")
 # against 360 s
 if int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")) > 1:
     os.environ.setdefault("SHATTERBOX_CPU_THREADS", "1")
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
 # ... and CPU kernels compiled without Taichi's advanced optimisations (sim/runtime.py): a clean
 # checkout's suite compiles the step kernels of ~36 structures (the test processes and the CLI
 # subprocesses alike), and took 372 s against 592 s with them (428 s with only the CFG optimisation
 # off). test_engine.py steps the optimised kernels once against these
-os.environ.setdefault("SHATTERBOX_QUICK_COMPILE", "1")
+from sim.runtime import QUICK_COMPILE_ENV  # noqa: E402
+os.environ.setdefault(QUICK_COMPILE_ENV, "1")
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 SCENES = Path(__file__).resolve().parent / "scenes"
 
 

@@ -10,6 +10,7 @@ import pytest
 from conftest import ROOT, SCENES, cpu_only
 
 from sim import Simulation, load_scene
+from sim.runtime import QUICK_COMPILE_ENV
 from sim.step.workspace import POOL, bond_capacity
 
 
@@ -87,14 +88,14 @@ def test_the_suites_quick_compile_steps_as_the_optimised_kernels(arch, tmp_path)
     kernels give here (the same arithmetic in another order, so to rounding, not to the bit: a
     few bonds on the edge may go the other way). Without sleeping: the optimised step kernel
     compiled in 12.5 s without its code against 20.7 s with it (one cold run each, 2026-12-18)."""
-    assert os.environ.get("SHATTERBOX_QUICK_COMPILE") == "1"
+    assert os.environ.get(QUICK_COMPILE_ENV) == "1"
     frames, scene, overrides = 4, SCENES / "tiny_wall.toml", ["sim.sleep=false"]
     code = ("import sys, numpy as np; from sim import Simulation, load_scene; "
             "sim = Simulation.from_scene(load_scene(sys.argv[1], sys.argv[3:]), arch='cpu'); "
             f"[sim.step_frame() for _ in range({frames})]; s = sim.state.to_numpy(); "
             "np.savez(sys.argv[2], elem_pos=s['elem_pos'], bond_intact=s['bond_intact'])")
     run = subprocess.run([sys.executable, "-c", code, str(scene), str(tmp_path / "optimised.npz"), *overrides], cwd=ROOT,
-                         env=dict(os.environ, SHATTERBOX_QUICK_COMPILE="0"), capture_output=True, text=True,
+                         env={**os.environ, QUICK_COMPILE_ENV: "0"}, capture_output=True, text=True,
                          timeout=600)
     assert run.returncode == 0, run.stderr[-2000:]
     optimised = np.load(tmp_path / "optimised.npz")
