@@ -37,7 +37,7 @@ from sim.step.forces import (bend_clear, bend_exceeds, bond_state, contact_energ
 from sim.step.model_fields import ModelFields
 from sim.step.neighbours import NeighbourGrid, ball_in_play
 from sim.step.quat import angle_between, quat_from_rotvec, quat_mul, quat_rotate_inv, renormalized
-from sim.step.state import State
+from sim.step.state import State, placed_together
 
 
 def uses_serial_loop(scene, n_elements: int) -> bool:
@@ -125,8 +125,8 @@ class Scratch:
         self.bond_compactions = ti.field(ti.i32, ())      # compactions so far (benchmarks and tests)
         # each bond end's force and torque, in the elements' adjacency order (ModelFields.bond_adj_slot):
         # the bond loop writes them, each element sums its own contiguous run; zero for a broken bond
-        self.end_force = ti.Vector.field(3, float, 2 * mb)
-        self.end_torque = ti.Vector.field(3, float, 2 * mb)
+        # (side by side: the bond loop writes both at a random slot, `placed_together`)
+        self.end_force, self.end_torque = placed_together(2 * mb, ti.Vector.field(3, float), ti.Vector.field(3, float))
         self.grid = NeighbourGrid(n, n_balls)
         # the threaded frame loop's barrier and chunk counters, each on a cache line of its own
         # (a thread spinning on a line shared with the step's constants would slow the others)

@@ -49,6 +49,20 @@ def np_type(dtype):
     return np.float64 if dtype == ti.f64 else np.float32
 
 
+def placed_together(length: int, *fields):
+    """Place fields made without a shape side by side, index by index (an array of structures), on
+    a CPU backend; each its own array elsewhere. On a CPU the loops fetch a body's or a bond end's
+    fields at a random index: side by side they share cache lines (the silhouette scene's all-awake
+    step on one thread 3-5 % faster, BENCHMARKS.md). A GPU keeps the arrays apart (unmeasured here:
+    its loops read each field across neighbouring threads, which separate arrays coalesce)."""
+    if ti.lang.impl.current_cfg().arch in (ti.x64, ti.arm64):
+        ti.root.dense(ti.i, length).place(*fields)
+    else:
+        for field in fields:
+            ti.root.dense(ti.i, length).place(field)
+    return fields
+
+
 def padded(values, length: int, dtype, fill=0) -> np.ndarray:
     """values along axis 0, padded with `fill` to `length` (the padding slots of a bond capacity)."""
     values = np.asarray(values, dtype)
@@ -71,10 +85,10 @@ class State:
         self.n_elements, self.bond_capacity, self.n_balls = n, mb, b
         self.position_type = position_type or position_dtype()  # `position_dtype`
         self.np_position = np_type(self.position_type)
-        self.elem_pos = ti.Vector.field(3, self.position_type, n)
-        self.elem_vel = ti.Vector.field(3, float, n)
-        self.elem_quat = ti.Vector.field(4, float, n)
-        self.elem_omega = ti.Vector.field(3, float, n)
+        # what the bond loop reads at both ends of a bond, side by side (`placed_together`)
+        self.elem_pos, self.elem_quat, self.elem_vel, self.elem_omega = placed_together(
+            n, ti.Vector.field(3, self.position_type), ti.Vector.field(4, float), ti.Vector.field(3, float),
+            ti.Vector.field(3, float))
         self.elem_force = ti.Vector.field(3, float, n)
         self.elem_torque = ti.Vector.field(3, float, n)
         self.bond_intact = ti.field(ti.i32, mb)
