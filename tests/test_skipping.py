@@ -178,6 +178,15 @@ def test_compaction_drops_broken_bonds_and_changes_nothing():
     assert set(np.flatnonzero(intact)) <= set(loop)  # every intact bond is still visited
     assert len(loop) - intact.sum() <= 0.05 * len(loop) + 1  # and at most the threshold of broken ones
     assert off.solver.scratch.n_active_bonds[None] == off.model.n_bonds
+    # each element's run of bond ends holds the ends of exactly the bonds still in the loop
+    sc, first = on.solver.scratch, on.model_fields.adj_offset.to_numpy()
+    count, ends = sc.end_count.to_numpy(), sc.end_bond.to_numpy()
+    pairs = on.model.bond_pairs
+    for i in range(on.model.n_elements):
+        mine = np.flatnonzero((pairs == i).any(axis=1))
+        assert sorted(ends[first[i]:first[i] + count[i]]) == sorted(set(mine) & set(loop))
+    slots = sc.end_slot.to_numpy()[loop]
+    assert np.array_equal(ends[slots[:, 0]], loop) and np.array_equal(ends[slots[:, 1]], loop)
     assert np.array_equal(intact, off.state.bond_intact.to_numpy()[:off.model.n_bonds].astype(bool))
     r = on.model.elem_radius
     assert np.abs(on.state.elem_pos.to_numpy() - off.state.elem_pos.to_numpy()).max() < 1e-9 * r

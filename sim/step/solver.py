@@ -127,6 +127,15 @@ class Scratch:
         # the bond loop writes them, each element sums its own contiguous run; zero for a broken bond
         # (side by side: the bond loop writes both at a random slot, `placed_together`)
         self.end_force, self.end_torque = placed_together(2 * mb, ti.Vector.field(3, float), ti.Vector.field(3, float))
+        # the gather's view of those runs: element i's intact bonds' ends are end_count[i] slots
+        # from adj_offset[i], in the model's order; the ends of bonds broken before the last
+        # compaction are dropped from the run (in the silhouette scene that is half of them).
+        # end_bond / end_other: each slot's bond and the element at its other end; end_slot:
+        # where bond m's two ends are (ModelFields.bond_adj_slot until a bond breaks)
+        self.end_bond = ti.field(ti.i32, 2 * mb)
+        self.end_other = ti.field(ti.i32, 2 * mb)
+        self.end_slot = ti.Vector.field(2, ti.i32, mb)
+        self.end_count = ti.field(ti.i32, n)
         self.grid = NeighbourGrid(n, n_balls)
         # the threaded frame loop's barrier and chunk counters, each on a cache line of its own
         # (a thread spinning on a line shared with the step's constants would slow the others)
@@ -191,10 +200,17 @@ class Solver:
             self.grid.request_rebuild()
         if bonds:
             self._list_intact_bonds()
-        for m in range(self.m):  # a broken bond's ends carry nothing (the loop never visits it again)
-            if bonds and m < self.model.params.n_bonds[None] and not self.state.bond_intact[m]:
-                self._end_loads(m, ti.Vector([0.0, 0.0, 0.0]), ti.Vector([0.0, 0.0, 0.0]), ti.Vector([0.0, 0.0, 0.0]))
-        for i in range(self.n):
+        md, sc = self.model, self.scratch
+        for e in range(2 * self.m):  # every bond end back in its run, in the model's order
+            if bonds:
+                sc.end_bond[e] = md.adj_bond[e]
+                sc.end_other[e] = md.adj_other[e]
+        for m in range(self.m):
+            if bonds:
+                sc.end_slot[m] = md.bond_adj_slot[m]
+        for i in range(self.n):  # then the broken bonds' ends out of the runs
+            if bonds:
+                self._pack_ends(i, md.adj_offset[i + 1])
             if wake:
                 self.state.elem_awake[i] = 1
 
@@ -593,6 +609,30 @@ class Solver:
             sc.n_active_bonds[None] = kept
             sc.bonds_broken_pending[None] = 0
             sc.bond_compactions[None] += 1
+            for i in range(self.n):
+                self._pack_ends(i, self.model.adj_offset[i] + sc.end_count[i])
+
+    @ti.func
+    def _pack_ends(self, i, end):
+        """Drop the ends of broken bonds from element i's run (slots adj_offset[i] to `end`),
+        keeping the others in order, so the gather's sums are what they were (a broken bond's end
+        added zero)."""
+        md, sc = self.model, self.scratch
+        kept = md.adj_offset[i]
+        for e in range(md.adj_offset[i], end):
+            m = sc.end_bond[e]
+            if self.state.bond_intact[m]:
+                if kept != e:
+                    sc.end_bond[kept] = m
+                    sc.end_other[kept] = sc.end_other[e]
+                    sc.end_force[kept] = sc.end_force[e]
+                    sc.end_torque[kept] = sc.end_torque[e]
+                    if md.bond_pairs[m][0] == i:  # the other end's element writes the other component
+                        sc.end_slot[m][0] = kept
+                    else:
+                        sc.end_slot[m][1] = kept
+                kept += 1
+        sc.end_count[i] = kept - md.adj_offset[i]
 
     @ti.func
     def _bonds(self, k, t_now, rebuild):
@@ -647,8 +687,8 @@ class Solver:
     @ti.func
     def _end_loads(self, m, force_a, torque_a, torque_b):
         """Bond m's force on its first end (the second gets minus it) and torques on both ends."""
-        slot = self.model.bond_adj_slot[m]
         sc = self.scratch
+        slot = sc.end_slot[m]
         sc.end_force[slot[0]] = force_a
         sc.end_torque[slot[0]] = torque_a
         sc.end_force[slot[1]] = -force_a
@@ -724,15 +764,16 @@ class Solver:
         force = c.gravity[None] / md.elem_inv_mass[i]
         torque = ti.Vector([0.0, 0.0, 0.0])
         e_contact = 0.0
-        for e in range(md.adj_offset[i], md.adj_offset[i + 1]):  # broken bonds' ends are zero
+        first = md.adj_offset[i]
+        for e in range(first, first + sc.end_count[i]):  # those broken since the last compaction are zero
             force += sc.end_force[e]
             torque += sc.end_torque[e]
             if ti.static(self.sleep_on):
-                j = md.adj_other[e]
+                j = sc.end_other[e]
                 if moving:  # wakes a sleeping partner (see _wake_or_kept_awake)
-                    if s.elem_awake[j] == 0 and s.bond_intact[md.adj_bond[e]]:
+                    if s.elem_awake[j] == 0 and s.bond_intact[sc.end_bond[e]]:
                         self._wake(j)
-                elif s.bond_intact[md.adj_bond[e]]:
+                elif s.bond_intact[sc.end_bond[e]]:
                     kept_awake |= self._moves(j, still2)
         if s.elem_anchored[i]:  # a breakable zero-length gap spring to the element's initial point
             offset = ti.cast(xi - md.elem_anchor_point[i], float)
