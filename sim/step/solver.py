@@ -123,9 +123,9 @@ class Scratch:
         self.n_active_bonds = ti.field(ti.i32, ())
         self.bonds_broken_pending = ti.field(ti.i32, ())  # broken since the last compaction
         self.bond_compactions = ti.field(ti.i32, ())      # compactions so far (benchmarks and tests)
-        # each bond end's force and torque, in the elements' adjacency order (ModelFields.bond_adj_slot):
-        # the bond loop writes them, each element sums its own contiguous run; zero for a broken bond
-        # (side by side: the bond loop writes both at a random slot, `placed_together`)
+        # each bond end's force and torque, in a slot of its element's contiguous run (end_slot): the
+        # bond loop writes them (side by side: both at a random slot, `placed_together`), each
+        # element sums its own run; zero for a bond broken since the last compaction
         self.end_force, self.end_torque = placed_together(2 * mb, ti.Vector.field(3, float), ti.Vector.field(3, float))
         # the gather's view of those runs: element i's intact bonds' ends are end_count[i] slots
         # from adj_offset[i], in the model's order; the ends of bonds broken before the last
@@ -208,7 +208,10 @@ class Solver:
         for m in range(self.m):
             if bonds:
                 sc.end_slot[m] = md.bond_adj_slot[m]
-        for i in range(self.n):  # then the broken bonds' ends out of the runs
+        # then the broken bonds' ends out of the runs. The loads stay in their slots' old order:
+        # the next step's bond loop rewrites every one before a gather reads it (all awake now,
+        # the forces stale)
+        for i in range(self.n):
             if bonds:
                 self._pack_ends(i, md.adj_offset[i + 1])
             if wake:

@@ -53,7 +53,7 @@ def placed_together(length: int, *fields):
     """Place fields made without a shape side by side, index by index (an array of structures), on
     a CPU backend; each its own array elsewhere. On a CPU the loops fetch a body's or a bond end's
     fields at a random index: side by side they share cache lines (the silhouette scene's all-awake
-    step on one thread 3-5 % faster, BENCHMARKS.md). A GPU keeps the arrays apart (unmeasured here:
+    step on one thread 2-4 % faster, BENCHMARKS.md). A GPU keeps the arrays apart (unmeasured here:
     its loops read each field across neighbouring threads, which separate arrays coalesce)."""
     if ti.lang.impl.current_cfg().arch in (ti.x64, ti.arm64):
         ti.root.dense(ti.i, length).place(*fields)
