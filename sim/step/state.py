@@ -15,6 +15,7 @@ import taichi as ti
 
 from sim.build.bonds import CRITERIA  # noqa: F401  (re-exported: the codes of bond_broken_by)
 from sim.build.model import Model, shot_arrays
+from sim.runtime import runs_on_cpu
 
 
 def np_float():
@@ -55,7 +56,7 @@ def placed_together(length: int, *fields):
     fields at a random index: side by side they share cache lines (the silhouette scene's all-awake
     step on one thread 2-4 % faster, BENCHMARKS.md). A GPU keeps the arrays apart (unmeasured here:
     its loops read each field across neighbouring threads, which separate arrays coalesce)."""
-    if ti.lang.impl.current_cfg().arch in (ti.x64, ti.arm64):
+    if runs_on_cpu():
         ti.root.dense(ti.i, length).place(*fields)
     else:
         for field in fields:
