@@ -86,7 +86,8 @@ def test_the_suites_quick_compile_steps_as_the_optimised_kernels(arch, tmp_path)
     (SHATTERBOX_QUICK_COMPILE, tests/conftest.py); users' runs compile with them. A ball breaking
     the tiny wall for 4 frames in a process with the optimised kernels gives what the suite's
     kernels give here (the same arithmetic in another order, so to rounding, not to the bit: a
-    few bonds on the edge may go the other way). Without sleeping: the optimised step kernel
+    few bonds on the edge may go the other way, and a break-up grows rounding: an element freed
+    by one such bond flies off on another path). Without sleeping: the optimised step kernel
     compiled in 12.5 s without its code against 20.7 s with it (one cold run each, 2026-12-18)."""
     assert os.environ.get(QUICK_COMPILE_ENV) == "1"
     frames, scene, overrides = 4, SCENES / "tiny_wall.toml", ["sim.sleep=false"]
@@ -108,8 +109,12 @@ def test_the_suites_quick_compile_steps_as_the_optimised_kernels(arch, tmp_path)
     assert abs(int((~optimised["bond_intact"]).sum()) - int(broken)) <= 0.05 * broken
     moved = np.linalg.norm(quick["elem_pos"] - sim.initial_pos, axis=1).max()
     apart = np.linalg.norm(optimised["elem_pos"] - quick["elem_pos"], axis=1)
-    assert moved > 0.01 and apart.max() < 0.05 * moved  # 4e-4 of it here: chaos grows the rounding
-    assert np.median(apart) < 1e-4  # 4e-6 m here
+    assert moved > 0.01
+    # with the bond loop 8 bonds at a time the two compiles round differently (fused multiply-adds
+    # where the other has none): 6 of 320 broken bonds differ, 3 of the 120 elements end 5-9 % of
+    # the largest move apart, the median 0.3 % (2026-12-18; 4e-6 m with the bonds one by one)
+    assert np.mean(apart < 0.05 * moved) >= 0.95
+    assert np.median(apart) < 0.01 * moved
 
 
 @cpu_only

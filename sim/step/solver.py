@@ -27,16 +27,18 @@ floor, sleep and time-step values are run-time fields, so one compiled Solver se
 simulation of the same structure (`sim.step.workspace`).
 """
 
+import os
 from dataclasses import dataclass
 
 import taichi as ti
 
+from sim.step import bond_lanes as lanes
 from sim.step.control import Control
 from sim.step.forces import (bend_clear, bend_exceeds, bond_state, contact_energy, floor_contact, spring_arms,
                               sphere_contact)
 from sim.step.model_fields import ModelFields
 from sim.step.neighbours import NeighbourGrid, ball_in_play
-from sim.step.quat import angle_between, quat_from_rotvec, quat_mul, quat_rotate_inv, renormalized
+from sim.step.quat import is_f64, angle_between, quat_from_rotvec, quat_mul, quat_rotate_inv, renormalized
 from sim.step.state import State, placed_together
 
 
@@ -78,6 +80,9 @@ CHUNK = 128  # loop indices a thread takes at a time (32: more contention; 512+:
 # frame_sync slots 64 bytes apart: the barrier's arrivals, then each loop's next free index
 SYNC_ARRIVALS, SYNC_NEXT, SYNC_SLOTS = 16, (32, 48, 64), 80
 MAX_FRAME_LOOP_THREADS = 16
+# each frame loop thread's groups of 8 lanes in the bond loop's buffers (sim.step.bond_lanes): a
+# chunk, and two more so no two threads write one cache line
+LANE_GROUPS = CHUNK // 8 + 2
 
 
 @dataclass(frozen=True)
@@ -94,6 +99,7 @@ class Structure:
     compaction: bool
     threads: int = 1  # the frame loop's threads (serial loop only; see frame_loop_threads)
     f64_positions: bool = False  # sim.step.state.position_dtype
+    bond_lanes: bool = True  # the serial loop's bonds 8 at a time in f32 (SHATTERBOX_BOND_LANES=0: one by one)
 
     @classmethod
     def of(cls, scene, n_elements: int, bond_capacity: int, extent_m: float = float("inf")) -> "Structure":
@@ -104,7 +110,8 @@ class Structure:
                    serial, bool(scene.sim.sleep), bool(scene.floor.enabled),
                    scene.material.local_damping > 0.0, scene.sim.bond_compaction > 0.0,
                    frame_loop_threads(scene, n_elements) if serial else 1,
-                   position_dtype(extent_m, scene.sim.position_precision) == ti.f64)
+                   position_dtype(extent_m, scene.sim.position_precision) == ti.f64,
+                   os.environ.get("SHATTERBOX_BOND_LANES", "1") != "0")
 
     @property
     def position_type(self):
@@ -116,7 +123,7 @@ class Structure:
 class Scratch:
     """The solver's working memory: derived from the state, rebuilt when stale, never saved."""
 
-    def __init__(self, n: int, mb: int, n_balls: int):
+    def __init__(self, n: int, mb: int, n_balls: int, lane_threads: int = 0):
         # bond loop: bond_active[:n_active_bonds], the intact bonds in index order (plus those
         # broken since the last compaction, which sim.bond_compaction bounds)
         self.bond_active = ti.field(ti.i32, mb)
@@ -140,6 +147,11 @@ class Scratch:
         # the threaded frame loop's barrier and chunk counters, each on a cache line of its own
         # (a thread spinning on a line shared with the step's constants would slow the others)
         self.frame_sync = ti.field(ti.i32, SYNC_SLOTS)
+        if lane_threads:  # the bond loop's per-thread buffers, a chunk each (sim.step.bond_lanes)
+            self.lane_in = lanes.buffer(lanes.N_IN, lane_threads * LANE_GROUPS)
+            self.lane_out = lanes.buffer(lanes.N_OUT, lane_threads * LANE_GROUPS)
+            self.lane_bond = ti.field(ti.i32, lane_threads * LANE_GROUPS * lanes.LANES)
+            self.lane_const = lanes.buffer(lanes.N_CONST, (mb + CHUNK) // lanes.LANES)  # a chunk's last group may reach past mb
 
 
 @ti.data_oriented
@@ -147,7 +159,10 @@ class Solver:
     def __init__(self, structure: Structure, model: ModelFields, state: State, control: Control):
         self.structure = structure
         self.model, self.state, self.control = model, state, control
-        self.scratch = Scratch(structure.n_elements, structure.bond_capacity, structure.n_balls)
+        # the bond loop 8 bonds at a time: the frame loop (CPU backends) in f32
+        self.lanes_on = structure.serial and structure.bond_lanes and not is_f64()
+        self.scratch = Scratch(structure.n_elements, structure.bond_capacity, structure.n_balls,
+                               structure.threads if self.lanes_on else 0)
         self.grid = self.scratch.grid
         self.n, self.m, self.b = structure.n_elements, structure.bond_capacity, structure.n_balls
         self.verlet, self.serial = structure.verlet, structure.serial
@@ -302,6 +317,9 @@ class Solver:
         # With Verlet the last step's closing half kick is one more pass of the first loop
         # (opening = 0), not a loop of its own: one inlined copy of the bodies' code, not two
         steps = count + advance * ti.static(int(self.verlet))
+        if ti.static(self.lanes_on):
+            for k in range(self.m):  # the bonds' constants in bond loop order (sim.step.bond_lanes)
+                self._pack_lane_constants(k)
         if ti.static(self.threads == 1):  # on one core
             ti.loop_config(serialize=True)
             for k in range(steps):
@@ -311,8 +329,9 @@ class Solver:
                     self._open(i, h, t_now, parity, close, opening)
                 if opening:
                     rebuild = self._rebuild_now(parity)  # loop 1 has tracked the moves
-                    for i in range(self._loop_length(1)):
-                        self._bonds(i, t_now, rebuild)
+                    length = self._loop_length(1)
+                    for c in range((length + CHUNK - 1) // CHUNK):
+                        self._bond_chunk(0, c * CHUNK, ti.min(c * CHUNK + CHUNK, length), t_now, rebuild)
                     for i in range(self._loop_length(2)):
                         self._gather(i, rebuild)
         else:
@@ -349,13 +368,14 @@ class Solver:
                                     if lo < 0:
                                         break
                                     taken += 1
-                                    for i in range(lo, ti.min(lo + CHUNK, length)):
-                                        if ti.static(loop == 0):
-                                            self._open(i, h, t_now, parity, close, opening)
-                                        elif ti.static(loop == 1):
-                                            self._bonds(i, t_now, rebuild)
-                                        else:
-                                            self._gather(i, rebuild)
+                                    if ti.static(loop == 1):
+                                        self._bond_chunk(t, lo, ti.min(lo + CHUNK, length), t_now, rebuild)
+                                    else:
+                                        for i in range(lo, ti.min(lo + CHUNK, length)):
+                                            if ti.static(loop == 0):
+                                                self._open(i, h, t_now, parity, close, opening)
+                                            else:
+                                                self._gather(i, rebuild)
                                 self._barrier()
         self._close_clock(count, advance)
 
@@ -650,42 +670,164 @@ class Solver:
             self._bond_force(sc.bond_active[k], t_now)
 
     @ti.func
+    def _bond_chunk(self, t, lo, hi, t_now, rebuild):
+        """Indices lo to hi of the bond loop, run by the frame loop's thread t: with `lanes_on`
+        eight bonds at a time (sim.step.bond_lanes), else one by one."""
+        if ti.static(not self.lanes_on):
+            for i in range(lo, hi):
+                self._bonds(i, t_now, rebuild)
+        else:
+            s, sc = self.state, self.scratch
+            for i in range(lo, hi):
+                self.grid.second_loop(i, rebuild)
+                if i < self.n and rebuild:
+                    self.grid.insert(i, s.elem_pos[i], self.model.params.cell_size[None])
+            top = ti.min(hi, sc.n_active_bonds[None])
+            P = self.model.params
+            k_b, k_t, eta_b = P.k_b[None], P.k_t[None], P.eta_b[None]
+            eps_break, bend_break, twist_break = P.eps_break[None], P.bend_break[None], P.twist_break[None]
+            if top > lo:
+                groups = (top - lo + lanes.LANES - 1) // lanes.LANES
+                first = t * LANE_GROUPS  # thread t's groups
+                for j in range(groups * lanes.LANES):  # lane j: bond loop index lo + j
+                    self._lane_gather(first + j // lanes.LANES, j % lanes.LANES, t * LANE_GROUPS * lanes.LANES + j, lo + j, top)
+                for g in range(groups):  # lo is a multiple of CHUNK: the constants' group lo / 8 + g
+                    lanes.compute(sc.lane_in, sc.lane_const, sc.lane_out, first + g, lo // lanes.LANES + g,
+                                  k_b, k_t, eta_b, eps_break, bend_break, twist_break)
+                for j in range(top - lo):
+                    self._lane_scatter(first + j // lanes.LANES, j % lanes.LANES, t * LANE_GROUPS * lanes.LANES + j, t_now)
+
+    @ti.func
+    def _pack_lane_constants(self, k):
+        sc, md = self.scratch, self.model
+        if k < sc.n_active_bonds[None]:
+            m = sc.bond_active[k]
+            const = ti.static(sc.lane_const)
+            attach_a, attach_b, tilt = md.bond_attach_a[m], md.bond_attach_b[m], md.bond_ref_tilt[m]
+            for c in ti.static(range(3)):
+                const[lanes.C_ATTACH_A + c][k // lanes.LANES][k % lanes.LANES] = attach_a[c]
+                const[lanes.C_ATTACH_B + c][k // lanes.LANES][k % lanes.LANES] = attach_b[c]
+            const[lanes.C_REST][k // lanes.LANES][k % lanes.LANES] = md.bond_rest_length[m]
+            const[lanes.C_REF_STRAIN][k // lanes.LANES][k % lanes.LANES] = md.bond_ref_strain[m]
+            const[lanes.C_REF_TWIST][k // lanes.LANES][k % lanes.LANES] = md.bond_ref_twist[m]
+            const[lanes.C_TILT][k // lanes.LANES][k % lanes.LANES] = tilt[0]
+            const[lanes.C_TILT + 1][k // lanes.LANES][k % lanes.LANES] = tilt[1]
+            const[lanes.C_STRENGTH][k // lanes.LANES][k % lanes.LANES] = self.control.bond_strength[m]
+
+    @ti.func
+    def _lane_gather(self, grp, lane, slot, k, top):
+        """Lane `slot` of the buffers: bond loop index k's inputs (sim.step.bond_lanes),
+        or a harmless stand-in where there is no bond to compute (past `top`, broken, two sleepers)."""
+        md, s, sc = self.model, self.state, self.scratch
+        inp = ti.static(sc.lane_in)
+        m = -1
+        if k < top:
+            m = sc.bond_active[k]
+            a, b = md.bond_pairs[m][0], md.bond_pairs[m][1]
+            if not (s.bond_intact[m] and (self._is_awake(a) or self._is_awake(b))):
+                m = -1
+        sc.lane_bond[slot] = m
+        if m >= 0:
+            a, b = md.bond_pairs[m][0], md.bond_pairs[m][1]
+            d = self._between(a, b)
+            qa, qb = s.elem_quat[a], s.elem_quat[b]
+            va, wa, vb, wb = s.elem_vel[a], s.elem_omega[a], s.elem_vel[b], s.elem_omega[b]
+            for c in ti.static(range(3)):
+                inp[lanes.IN_D + c][grp][lane] = d[c]
+                inp[lanes.IN_VA + c][grp][lane] = va[c]
+                inp[lanes.IN_WA + c][grp][lane] = wa[c]
+                inp[lanes.IN_VB + c][grp][lane] = vb[c]
+                inp[lanes.IN_WB + c][grp][lane] = wb[c]
+            for c in ti.static(range(4)):
+                inp[lanes.IN_QA + c][grp][lane] = qa[c]
+                inp[lanes.IN_QB + c][grp][lane] = qb[c]
+            check = 0.0
+            if self.control.breaking_enabled[None]:
+                check = 1.0
+                if not (self._is_awake(a) and self._is_awake(b)):
+                    check = 2.0
+            inp[lanes.IN_CHECK][grp][lane] = check
+        else:  # nothing is written back: any finite state will do (the constants may be any)
+            for q in ti.static(range(lanes.N_IN)):
+                inp[q][grp][lane] = 0.0
+            inp[lanes.IN_D][grp][lane] = 1.0
+            inp[lanes.IN_QA][grp][lane] = 1.0
+            inp[lanes.IN_QB][grp][lane] = 1.0
+
+    @ti.func
+    def _lane_scatter(self, grp, lane, slot, t_now):
+        """Lane `slot`'s loads into its bond's end slots; a lane that may break or has a sleeping
+        end is decided by the scalar breaking code, on the lane's geometry."""
+        sc = self.scratch
+        out = ti.static(sc.lane_out)
+        m = sc.lane_bond[slot]
+        if m >= 0:
+            code = 0
+            if out[lanes.OUT_SCALAR][grp][lane] > 0.5:
+                md, s = self.model, self.state
+                a, b = md.bond_pairs[m][0], md.bond_pairs[m][1]
+                d = ti.Vector([sc.lane_in[lanes.IN_D + c][grp][lane] for c in ti.static(range(3))])
+                lever_a = ti.Vector([out[lanes.OUT_LEVER_A + c][grp][lane] for c in ti.static(range(3))])
+                lever_b = ti.Vector([out[lanes.OUT_LEVER_B + c][grp][lane] for c in ti.static(range(3))])
+                twist = out[lanes.OUT_TWIST][grp][lane]
+                code = self._bond_code(m, a, b, out[lanes.OUT_STRAIN][grp][lane], twist, d, lever_a, lever_b,
+                                       s.elem_quat[a], s.elem_quat[b])
+                if code != 0:
+                    self._break_bond(m, a, b, code, t_now, out[lanes.OUT_GAP2][grp][lane], twist)
+            if code == 0:
+                self._end_loads(m, ti.Vector([out[lanes.OUT_FA + c][grp][lane] for c in ti.static(range(3))]),
+                                ti.Vector([out[lanes.OUT_TA + c][grp][lane] for c in ti.static(range(3))]),
+                                ti.Vector([out[lanes.OUT_TB + c][grp][lane] for c in ti.static(range(3))]))
+
+    @ti.func
     def _bond_force(self, m, t_now):
-        md, P, s, c, sc = self.model, self.model.params, self.state, self.control, self.scratch
+        md, P, s = self.model, self.model.params, self.state
         a, b = md.bond_pairs[m][0], md.bond_pairs[m][1]
         if s.bond_intact[m] and (self._is_awake(a) or self._is_awake(b)):  # two sleepers hold still
-            k_b, k_t = P.k_b[None], P.k_t[None]
             qa, qb = s.elem_quat[a], s.elem_quat[b]
             strain, twist, lever_a, lever_b, gap, gap_vel, d, axis = bond_state(
                 self._between(a, b), qa, s.elem_vel[a], s.elem_omega[a], md.bond_attach_a[m],
                 qb, s.elem_vel[b], s.elem_omega[b], md.bond_attach_b[m], md.bond_rest_length[m])
-            p = c.bond_strength[m]
-            code = 0
-            if c.breaking_enabled[None]:
-                code = self._break_code(m, strain, twist, d, lever_a, lever_b, qa, qb, p)
-                if ti.static(self.sleep_on):
-                    # a sleeper is a fixed end: wake it once the bond carries a good part of
-                    # what would break it, so slow creep cannot snap bonds against it
-                    if code == 0 and not (self._is_awake(a) and self._is_awake(b)):
-                        if self._break_code(m, strain, twist, d, lever_a, lever_b, qa, qb, p * P.wake_load[None]) != 0:
-                            self._wake(a)
-                            self._wake(b)
+            code = self._bond_code(m, a, b, strain, twist, d, lever_a, lever_b, qa, qb)
             if code != 0:
-                self._wake(a)
-                self._wake(b)
-                s.bond_intact[m] = 0
-                ti.atomic_add(sc.bonds_broken_pending[None], 1)
-                s.bond_broken_by[m] = code
-                s.bond_broken_time[m] = t_now
-                # what the spring held is released into its two elements (fine debris feed on it)
-                s.bond_break_energy[m] = 0.5 * k_b * gap.dot(gap) + 0.5 * k_t * twist * twist
-                zero = ti.Vector([0.0, 0.0, 0.0])
-                self._end_loads(m, zero, zero, zero)
+                self._break_bond(m, a, b, code, t_now, gap.dot(gap), twist)
             else:
-                fa = k_b * gap + P.eta_b[None] * gap_vel
-                t_twist = k_t * twist * axis
+                fa = P.k_b[None] * gap + P.eta_b[None] * gap_vel
+                t_twist = P.k_t[None] * twist * axis
                 ra, rb = spring_arms(lever_a, lever_b, gap)
                 self._end_loads(m, fa, ra.cross(fa) + t_twist, rb.cross(-fa) - t_twist)
+
+    @ti.func
+    def _bond_code(self, m, a, b, strain, twist, d, lever_a, lever_b, qa, qb):
+        """Whether and how (see _break_code) the intact bond m between a and b breaks now; a bond
+        with a sleeping end that carries a good part of what would break it wakes both."""
+        P, c = self.model.params, self.control
+        code = 0
+        if c.breaking_enabled[None]:
+            p = c.bond_strength[m]
+            code = self._break_code(m, strain, twist, d, lever_a, lever_b, qa, qb, p)
+            if ti.static(self.sleep_on):
+                # a sleeper is a fixed end: wake it once the bond carries a good part of
+                # what would break it, so slow creep cannot snap bonds against it
+                if code == 0 and not (self._is_awake(a) and self._is_awake(b)):
+                    if self._break_code(m, strain, twist, d, lever_a, lever_b, qa, qb, p * P.wake_load[None]) != 0:
+                        self._wake(a)
+                        self._wake(b)
+        return code
+
+    @ti.func
+    def _break_bond(self, m, a, b, code, t_now, gap2, twist):
+        P, s, sc = self.model.params, self.state, self.scratch
+        self._wake(a)
+        self._wake(b)
+        s.bond_intact[m] = 0
+        ti.atomic_add(sc.bonds_broken_pending[None], 1)
+        s.bond_broken_by[m] = code
+        s.bond_broken_time[m] = t_now
+        # what the spring held is released into its two elements (fine debris feed on it)
+        s.bond_break_energy[m] = 0.5 * P.k_b[None] * gap2 + 0.5 * P.k_t[None] * twist * twist
+        zero = ti.Vector([0.0, 0.0, 0.0])
+        self._end_loads(m, zero, zero, zero)
 
     @ti.func
     def _end_loads(self, m, force_a, torque_a, torque_b):
