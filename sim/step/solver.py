@@ -317,12 +317,13 @@ class Solver:
         # With Verlet the last step's closing half kick is one more pass of the first loop
         # (opening = 0), not a loop of its own: one inlined copy of the bodies' code, not two
         steps = count + advance * ti.static(int(self.verlet))
-        if ti.static(self.lanes_on):
-            for k in range(self.m):  # the bonds' constants in bond loop order (sim.step.bond_lanes)
-                self._pack_lane_constants(k)
         if ti.static(self.threads == 1):  # on one core
             ti.loop_config(serialize=True)
             for k in range(steps):
+                if ti.static(self.lanes_on):
+                    if k == 0:  # the bonds' constants in bond loop order (sim.step.bond_lanes)
+                        for j in range(self.scratch.n_active_bonds[None]):
+                            self._pack_lane_constants(j)
                 close, opening = ti.select(k > 0, 1, 0), ti.select(k < count, 1, 0)
                 h, t_now, parity = self._clock(k, advance)
                 for i in range(self._loop_length(0)):
@@ -348,6 +349,20 @@ class Solver:
             for slot in range(self.threads * THREAD_STRIDE):
                 if slot % THREAD_STRIDE == 0:
                     t = slot // THREAD_STRIDE
+                    if ti.static(self.lanes_on):
+                        # the bonds' constants in bond loop order (sim.step.bond_lanes), shared like
+                        # a loop, on loop 2's counter (loop 1 sets it to 0 again before its use).
+                        # Inside the parallel region: a loop of its own before it made the region's
+                        # threads start late in some processes (frames 1.7x slower)
+                        length, taken = self.scratch.n_active_bonds[None], 0
+                        while True:
+                            lo = self._claim(SYNC_NEXT[1], length, t, taken)
+                            if lo < 0:
+                                break
+                            taken += 1
+                            for j in range(lo, ti.min(lo + CHUNK, length)):
+                                self._pack_lane_constants(j)
+                        self._barrier()
                     for k in range(steps):
                         close, opening = ti.select(k > 0, 1, 0), ti.select(k < count, 1, 0)
                         h, t_now, parity = self._clock(k, advance)
@@ -688,14 +703,19 @@ class Solver:
             eps_break, bend_break, twist_break = P.eps_break[None], P.bend_break[None], P.twist_break[None]
             if top > lo:
                 groups = (top - lo + lanes.LANES - 1) // lanes.LANES
-                first = t * LANE_GROUPS  # thread t's groups
+                first, slots = t * LANE_GROUPS, t * LANE_GROUPS * lanes.LANES  # thread t's groups and lanes
                 for j in range(groups * lanes.LANES):  # lane j: bond loop index lo + j
-                    self._lane_gather(first + j // lanes.LANES, j % lanes.LANES, t * LANE_GROUPS * lanes.LANES + j, lo + j, top)
+                    sc.lane_bond[slots + j] = self._lane_bond(lo + j, top)
+                for g in range(groups):
+                    if self._lane_group_live(slots + g * lanes.LANES):
+                        for lane in range(lanes.LANES):
+                            self._lane_gather(first + g, lane, sc.lane_bond[slots + g * lanes.LANES + lane])
                 for g in range(groups):  # lo is a multiple of CHUNK: the constants' group lo / 8 + g
-                    lanes.compute(sc.lane_in, sc.lane_const, sc.lane_out, first + g, lo // lanes.LANES + g,
-                                  k_b, k_t, eta_b, eps_break, bend_break, twist_break)
+                    if self._lane_group_live(slots + g * lanes.LANES):
+                        lanes.compute(sc.lane_in, sc.lane_const, sc.lane_out, first + g, lo // lanes.LANES + g,
+                                      k_b, k_t, eta_b, eps_break, bend_break, twist_break)
                 for j in range(top - lo):
-                    self._lane_scatter(first + j // lanes.LANES, j % lanes.LANES, t * LANE_GROUPS * lanes.LANES + j, t_now)
+                    self._lane_scatter(first + j // lanes.LANES, j % lanes.LANES, slots + j, t_now)
 
     @ti.func
     def _pack_lane_constants(self, k):
@@ -715,18 +735,33 @@ class Solver:
             const[lanes.C_STRENGTH][k // lanes.LANES][k % lanes.LANES] = self.control.bond_strength[m]
 
     @ti.func
-    def _lane_gather(self, grp, lane, slot, k, top):
-        """Lane `slot` of the buffers: bond loop index k's inputs (sim.step.bond_lanes),
-        or a harmless stand-in where there is no bond to compute (past `top`, broken, two sleepers)."""
-        md, s, sc = self.model, self.state, self.scratch
-        inp = ti.static(sc.lane_in)
+    def _lane_bond(self, k, top):
+        """The bond at bond loop index k if the lanes compute it, else -1 (past `top`, broken, two
+        sleepers)."""
+        md, s = self.model, self.state
         m = -1
         if k < top:
-            m = sc.bond_active[k]
+            m = self.scratch.bond_active[k]
             a, b = md.bond_pairs[m][0], md.bond_pairs[m][1]
             if not (s.bond_intact[m] and (self._is_awake(a) or self._is_awake(b))):
                 m = -1
-        sc.lane_bond[slot] = m
+        return m
+
+    @ti.func
+    def _lane_group_live(self, slot):
+        """Whether the group of lanes from `slot` has a bond to compute: a group of broken bonds or
+        sleepers (most of a wall at rest) is skipped, as the scalar loop skips them one by one."""
+        live = 0
+        for lane in range(lanes.LANES):
+            live |= ti.cast(self.scratch.lane_bond[slot + lane] >= 0, ti.i32)
+        return live
+
+    @ti.func
+    def _lane_gather(self, grp, lane, m):
+        """Lane `lane` of group grp of the buffers: bond m's inputs (sim.step.bond_lanes), or a
+        harmless stand-in for no bond (m = -1)."""
+        md, s, sc = self.model, self.state, self.scratch
+        inp = ti.static(sc.lane_in)
         if m >= 0:
             a, b = md.bond_pairs[m][0], md.bond_pairs[m][1]
             d = self._between(a, b)
