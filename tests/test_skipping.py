@@ -225,11 +225,14 @@ if __name__ == "__main__":
 """
 
 
-def test_two_threads_give_the_one_thread_state_bit_for_bit():
+@pytest.mark.parametrize("lanes", ["0", "1"])
+def test_two_threads_give_the_one_thread_state_bit_for_bit(lanes, monkeypatch):
     """The serial loop's frame shared between two threads: the one-thread state bit for bit (every
     loop index writes only its own outputs, the spin barriers order the loops as the parallel
-    kernel's task boundaries do). Two threads in a subprocess (the suite runs the frame loop on one
-    thread per process, conftest.py), one thread here."""
+    kernel's task boundaries do), with the bond loop one by one and 8 bonds at a time. Two threads
+    in a subprocess (the suite runs the frame loop on one thread per process, conftest.py), one
+    thread here."""
+    monkeypatch.setenv("SHATTERBOX_BOND_LANES", lanes)
     env = dict(os.environ, SHATTERBOX_CPU_THREADS="2", SHATTERBOX_FRAME_LOOP_THREADS="2", PYTHONPATH=str(ROOT))
     scene = str(TINY)
     proc = subprocess.run([sys.executable, "-c", SCRIPT, scene, json.dumps(OVERRIDES + ["sim.frame_loop_threads=2"])],

@@ -73,6 +73,22 @@ def frame_loop_threads(scene, n_elements: int) -> int:
     return threads if threads > 1 and n_elements >= scene.sim.frame_loop_min_elements else 1
 
 
+BOND_LANES_ENV = "SHATTERBOX_BOND_LANES"
+
+
+def bond_lanes_wanted(threads: int) -> bool:
+    """Whether the serial loop runs the bond loop 8 bonds at a time (sim.step.bond_lanes; f32
+    kernels only). SHATTERBOX_BOND_LANES: "1" always, "0" never, unset or "auto": where the frame
+    loop has one thread. On one thread it made the all-awake step 15-30 % cheaper; shared between
+    this machine's two virtual cores it was as often 1.5x slower as slightly faster (in some runs
+    the second thread added nothing, as if the two cores shared one core's vector units), so two
+    threads keep the scalar loop until a machine with real cores measures it."""
+    want = os.environ.get(BOND_LANES_ENV, "auto").strip().lower()
+    if want not in ("1", "0", "auto", ""):
+        raise ValueError(f"{BOND_LANES_ENV}={want!r}: use 1, 0 or auto")
+    return want == "1" or (want in ("auto", "") and threads == 1)
+
+
 # Taichi splits a CPU range loop into blocks of at least 512 iterations, one block per thread: the
 # frame loop's iteration t * 512 is thread t's body (the other 511 of its block return at once)
 THREAD_STRIDE = 512
@@ -99,19 +115,19 @@ class Structure:
     compaction: bool
     threads: int = 1  # the frame loop's threads (serial loop only; see frame_loop_threads)
     f64_positions: bool = False  # sim.step.state.position_dtype
-    bond_lanes: bool = True  # the serial loop's bonds 8 at a time in f32 (SHATTERBOX_BOND_LANES=0: one by one)
+    bond_lanes: bool = True  # the serial loop's bonds 8 at a time in f32 (see bond_lanes_wanted)
 
     @classmethod
     def of(cls, scene, n_elements: int, bond_capacity: int, extent_m: float = float("inf")) -> "Structure":
         """extent_m: how far from the origin the wall reaches (it sets the positions' precision)."""
         from sim.step.state import position_dtype
         serial = uses_serial_loop(scene, n_elements)
+        threads = frame_loop_threads(scene, n_elements) if serial else 1
         return cls(n_elements, bond_capacity, scene.sim.max_balls, scene.sim.integrator == "verlet",
                    serial, bool(scene.sim.sleep), bool(scene.floor.enabled),
                    scene.material.local_damping > 0.0, scene.sim.bond_compaction > 0.0,
-                   frame_loop_threads(scene, n_elements) if serial else 1,
-                   position_dtype(extent_m, scene.sim.position_precision) == ti.f64,
-                   os.environ.get("SHATTERBOX_BOND_LANES", "1") != "0")
+                   threads, position_dtype(extent_m, scene.sim.position_precision) == ti.f64,
+                   bond_lanes_wanted(threads))
 
     @property
     def position_type(self):
@@ -703,19 +719,21 @@ class Solver:
             eps_break, bend_break, twist_break = P.eps_break[None], P.bend_break[None], P.twist_break[None]
             if top > lo:
                 groups = (top - lo + lanes.LANES - 1) // lanes.LANES
-                first, slots = t * LANE_GROUPS, t * LANE_GROUPS * lanes.LANES  # thread t's groups and lanes
-                for j in range(groups * lanes.LANES):  # lane j: bond loop index lo + j
-                    sc.lane_bond[slots + j] = self._lane_bond(lo + j, top)
-                for g in range(groups):
-                    if self._lane_group_live(slots + g * lanes.LANES):
-                        for lane in range(lanes.LANES):
-                            self._lane_gather(first + g, lane, sc.lane_bond[slots + g * lanes.LANES + lane])
-                for g in range(groups):  # lo is a multiple of CHUNK: the constants' group lo / 8 + g
-                    if self._lane_group_live(slots + g * lanes.LANES):
-                        lanes.compute(sc.lane_in, sc.lane_const, sc.lane_out, first + g, lo // lanes.LANES + g,
+                # thread t's lanes from `slots`, its groups from `first`. The loops run over these
+                # indices themselves: with `first` added inside, the compiler kept one pointer per
+                # buffer field for the thread and spilled them (two threads no faster than scalar)
+                first, slots = t * LANE_GROUPS, t * LANE_GROUPS * lanes.LANES
+                for j in range(slots, slots + groups * lanes.LANES):  # lane j: bond loop index lo + j - slots
+                    m = self._lane_bond(lo + j - slots, top)
+                    sc.lane_bond[j] = m
+                    if m >= 0:  # a lane without a bond keeps what it held: finite or not, never read back
+                        self._lane_gather(j // lanes.LANES, j % lanes.LANES, m)
+                for g in range(first, first + groups):  # lo is a multiple of CHUNK: constants' group lo / 8 + g - first
+                    if self._lane_group_live(g * lanes.LANES):
+                        lanes.compute(sc.lane_in, sc.lane_const, sc.lane_out, g, lo // lanes.LANES + g - first,
                                       k_b, k_t, eta_b, eps_break, bend_break, twist_break)
-                for j in range(top - lo):
-                    self._lane_scatter(first + j // lanes.LANES, j % lanes.LANES, slots + j, t_now)
+                for j in range(slots, slots + top - lo):
+                    self._lane_scatter(j // lanes.LANES, j % lanes.LANES, j, t_now)
 
     @ti.func
     def _pack_lane_constants(self, k):
@@ -758,36 +776,28 @@ class Solver:
 
     @ti.func
     def _lane_gather(self, grp, lane, m):
-        """Lane `lane` of group grp of the buffers: bond m's inputs (sim.step.bond_lanes), or a
-        harmless stand-in for no bond (m = -1)."""
+        """Lane `lane` of group grp of the buffers: bond m's inputs (sim.step.bond_lanes)."""
         md, s, sc = self.model, self.state, self.scratch
         inp = ti.static(sc.lane_in)
-        if m >= 0:
-            a, b = md.bond_pairs[m][0], md.bond_pairs[m][1]
-            d = self._between(a, b)
-            qa, qb = s.elem_quat[a], s.elem_quat[b]
-            va, wa, vb, wb = s.elem_vel[a], s.elem_omega[a], s.elem_vel[b], s.elem_omega[b]
-            for c in ti.static(range(3)):
-                inp[lanes.IN_D + c][grp][lane] = d[c]
-                inp[lanes.IN_VA + c][grp][lane] = va[c]
-                inp[lanes.IN_WA + c][grp][lane] = wa[c]
-                inp[lanes.IN_VB + c][grp][lane] = vb[c]
-                inp[lanes.IN_WB + c][grp][lane] = wb[c]
-            for c in ti.static(range(4)):
-                inp[lanes.IN_QA + c][grp][lane] = qa[c]
-                inp[lanes.IN_QB + c][grp][lane] = qb[c]
-            check = 0.0
-            if self.control.breaking_enabled[None]:
-                check = 1.0
-                if not (self._is_awake(a) and self._is_awake(b)):
-                    check = 2.0
-            inp[lanes.IN_CHECK][grp][lane] = check
-        else:  # nothing is written back: any finite state will do (the constants may be any)
-            for q in ti.static(range(lanes.N_IN)):
-                inp[q][grp][lane] = 0.0
-            inp[lanes.IN_D][grp][lane] = 1.0
-            inp[lanes.IN_QA][grp][lane] = 1.0
-            inp[lanes.IN_QB][grp][lane] = 1.0
+        a, b = md.bond_pairs[m][0], md.bond_pairs[m][1]
+        d = self._between(a, b)
+        qa, qb = s.elem_quat[a], s.elem_quat[b]
+        va, wa, vb, wb = s.elem_vel[a], s.elem_omega[a], s.elem_vel[b], s.elem_omega[b]
+        for c in ti.static(range(3)):
+            inp[lanes.IN_D + c][grp][lane] = d[c]
+            inp[lanes.IN_VA + c][grp][lane] = va[c]
+            inp[lanes.IN_WA + c][grp][lane] = wa[c]
+            inp[lanes.IN_VB + c][grp][lane] = vb[c]
+            inp[lanes.IN_WB + c][grp][lane] = wb[c]
+        for c in ti.static(range(4)):
+            inp[lanes.IN_QA + c][grp][lane] = qa[c]
+            inp[lanes.IN_QB + c][grp][lane] = qb[c]
+        check = 0.0
+        if self.control.breaking_enabled[None]:
+            check = 1.0
+            if not (self._is_awake(a) and self._is_awake(b)):
+                check = 2.0
+        inp[lanes.IN_CHECK][grp][lane] = check
 
     @ti.func
     def _lane_scatter(self, grp, lane, slot, t_now):
