@@ -13,6 +13,9 @@ trips (the neighbour grid, the bond loop's compaction and the clock need no loop
      sums its bond forces, anchor, contacts with elements, balls and the floor, every ball its
      contacts.
 
+Where the serial loop runs on one thread, in f32, the bond loop does 8 bonds at a time in 8-wide
+vectors (sim.step.bond_lanes, `_bond_chunk`; see bond_lanes_wanted).
+
 The last step of a call is closed by `_finish` (the closing half kick, the clock, the bond loop's
 compaction; in the serial loop the closing half kick is one more pass of loop 1): a frame of steps
 needs one host synchronisation, when the caller reads the state.
