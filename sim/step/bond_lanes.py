@@ -1,4 +1,5 @@
-"""The bond loop eight bonds at a time: its common path in 8-wide f32 vectors, for CPU backends.
+"""The bond loop eight bonds at a time: its common path in 8-wide f32 vectors, for the CPU frame
+loop (where it has one thread: sim.step.solver.bond_lanes_wanted).
 
 A bond's common path (both ends' levers, the gap and its rate, the stretch, the twist, the force)
 is ~440 scalar instructions (docs/performance.md). Taichi's CPU code vectorises nothing across
@@ -6,8 +7,8 @@ loop indices, but its vectors of 8 become 8-wide machine vectors (AVX) once they
 and stored to 8 contiguous floats. So the bond loop's chunk is done in three passes over a small
 per-thread buffer (a chunk's worth, in the first-level cache):
 
-  1. gather (scalar): each lane's two element states and its bond's constants into `lane_in`,
-     quantity by quantity, 8 lanes side by side;
+  1. gather (scalar): each lane's two element states into `lane_in`, quantity by quantity, 8
+     lanes side by side (the bonds' constants are packed in `lane_const` once per call);
   2. compute (8 lanes at once): the geometry, the force and torques, and whether the bond may
      break or has a sleeping end (the cheap tests of `sim.step.forces`: the stretch, the bend's
      bound, the twist) into `lane_out`;

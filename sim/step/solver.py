@@ -41,7 +41,7 @@ from sim.step.forces import (bend_clear, bend_exceeds, bond_state, contact_energ
                               sphere_contact)
 from sim.step.model_fields import ModelFields
 from sim.step.neighbours import NeighbourGrid, ball_in_play
-from sim.step.quat import is_f64, angle_between, quat_from_rotvec, quat_mul, quat_rotate_inv, renormalized
+from sim.step.quat import angle_between, is_f64, quat_from_rotvec, quat_mul, quat_rotate_inv, renormalized
 from sim.step.state import State, placed_together
 
 
@@ -696,12 +696,17 @@ class Solver:
         """Loop index k of the bond loop (a compile-time bound and a test, not range(n_active_bonds):
         Vulkan launches a loop with a run-time bound over a grid for the largest possible count,
         60x slower steps on lavapipe)."""
-        s, sc = self.state, self.scratch
-        self.grid.second_loop(k, rebuild)
-        if k < self.n and rebuild:
-            self.grid.insert(k, s.elem_pos[k], self.model.params.cell_size[None])
+        sc = self.scratch
+        self._bond_loop_grid(k, rebuild)
         if k < sc.n_active_bonds[None]:
             self._bond_force(sc.bond_active[k], t_now)
+
+    @ti.func
+    def _bond_loop_grid(self, k, rebuild):
+        """The neighbour grid's part of bond loop index k: on a rebuild step element k goes into its bucket."""
+        self.grid.second_loop(k, rebuild)
+        if k < self.n and rebuild:
+            self.grid.insert(k, self.state.elem_pos[k], self.model.params.cell_size[None])
 
     @ti.func
     def _bond_chunk(self, t, lo, hi, t_now, rebuild):
@@ -711,11 +716,9 @@ class Solver:
             for i in range(lo, hi):
                 self._bonds(i, t_now, rebuild)
         else:
-            s, sc = self.state, self.scratch
+            sc = self.scratch
             for i in range(lo, hi):
-                self.grid.second_loop(i, rebuild)
-                if i < self.n and rebuild:
-                    self.grid.insert(i, s.elem_pos[i], self.model.params.cell_size[None])
+                self._bond_loop_grid(i, rebuild)
             top = ti.min(hi, sc.n_active_bonds[None])
             P = self.model.params
             k_b, k_t, eta_b = P.k_b[None], P.k_t[None], P.eta_b[None]
@@ -759,14 +762,18 @@ class Solver:
     def _lane_bond(self, k, top):
         """The bond at bond loop index k if the lanes compute it, else -1 (past `top`, broken, two
         sleepers)."""
-        md, s = self.model, self.state
         m = -1
         if k < top:
             m = self.scratch.bond_active[k]
-            a, b = md.bond_pairs[m][0], md.bond_pairs[m][1]
-            if not (s.bond_intact[m] and (self._is_awake(a) or self._is_awake(b))):
+            if not self._bond_moves(m):
                 m = -1
         return m
+
+    @ti.func
+    def _bond_moves(self, m):
+        """Whether bond m is intact with an end awake (two sleepers hold still)."""
+        a, b = self.model.bond_pairs[m][0], self.model.bond_pairs[m][1]
+        return self.state.bond_intact[m] and (self._is_awake(a) or self._is_awake(b))
 
     @ti.func
     def _lane_group_live(self, slot):
@@ -831,7 +838,7 @@ class Solver:
     def _bond_force(self, m, t_now):
         md, P, s = self.model, self.model.params, self.state
         a, b = md.bond_pairs[m][0], md.bond_pairs[m][1]
-        if s.bond_intact[m] and (self._is_awake(a) or self._is_awake(b)):  # two sleepers hold still
+        if self._bond_moves(m):
             qa, qb = s.elem_quat[a], s.elem_quat[b]
             strain, twist, lever_a, lever_b, gap, gap_vel, d, axis = bond_state(
                 self._between(a, b), qa, s.elem_vel[a], s.elem_omega[a], md.bond_attach_a[m],
