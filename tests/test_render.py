@@ -165,6 +165,52 @@ def test_a_face_between_bonded_cells_is_drawn_only_once_the_bond_breaks(wall_sim
     sim.reset()
 
 
+def test_update_visible_packs_the_faces_the_eye_sees_in_triangle_order(wall_sim):
+    """update_visible writes the triangles update writes, less the faces inside the wall and those
+    turned away from the eye (convex cells: their own front faces hide them), one after another in
+    triangle order, growing its buffer when they do not fit."""
+    sim, cells, md = wall_sim, wall_sim.model.cells, wall_sim.model
+    st = sim.state
+    faces = cell_face_bonds(md)
+    rng = np.random.default_rng(5)
+    q = rng.normal(size=(cells.n_cells, 4))
+    st.elem_quat.from_numpy((q / np.linalg.norm(q, axis=1, keepdims=True)).astype(np_float()))
+    intact = st.bond_intact.to_numpy()
+    intact[rng.random(len(intact)) < 0.5] = 0  # half the faces between cells exposed
+    st.bond_intact.from_numpy(intact)
+    eye = np.array([0.3, 0.9, 1.2])
+    full = CellMesh(cells, face_bonds=faces)
+    full.update(st)
+    corners = full.vertices.to_numpy().reshape(-1, 3, 3)
+    normals = full.normals.to_numpy()[::3]
+    inside = (faces >= 0) & (intact[np.maximum(faces, 0)] != 0)
+    seen = ~inside & (np.einsum("ij,ij->i", normals, eye - corners[:, 0]) > 0.0)
+    assert 0.25 < seen.mean() < 0.6  # more than the buffer's first size: it must grow
+    mesh = CellMesh(cells, face_bonds=faces)
+    first_capacity = mesh.out.capacity
+    count = mesh.update_visible(st, eye)
+    assert count == 3 * seen.sum() and mesh.out.capacity >= count > first_capacity
+    got = mesh.vertices.to_numpy()[:count].reshape(-1, 3, 3)
+    np.testing.assert_allclose(got, corners[seen], atol=1e-6)
+    np.testing.assert_allclose(mesh.normals.to_numpy()[:count:3], normals[seen], atol=1e-6)
+    # from behind the wall other faces show (the top faces from both sides)
+    behind = ~inside & (np.einsum("ij,ij->i", normals, [0.3, 0.9, -1.2] - corners[:, 0]) > 0.0)
+    assert mesh.update_visible(st, [0.3, 0.9, -1.2]) == 3 * behind.sum()
+    assert (behind & ~seen).sum() > 0.5 * behind.sum()
+    sim.reset()
+
+
+def test_window_image_to_rgb8_flips_rounds_and_drops_alpha(wall_sim):  # wall_sim: Taichi initialised
+    from app.render.scene_draw import window_image_to_rgb8
+    rng = np.random.default_rng(1)
+    buf = rng.random((37, 21, 4)).astype(np.float32)  # GGUI's (W, H, 4), rows from the bottom
+    buf[0, 0, 0], buf[1, 0, 0] = 1.0, 0.0
+    out = np.empty((21, 37, 3), np.uint8)
+    window_image_to_rgb8(buf, out)
+    np.testing.assert_array_equal(out, (buf[:, ::-1, :3] * 255.0 + 0.5).astype(np.uint8).transpose(1, 0, 2))
+    assert out[20, 0, 0] == 255 and out[20, 1, 0] == 0
+
+
 @pytest.fixture(scope="module")
 def row_sim(arch):
     """Five elements in a row, bonds 0-1, 1-2, 2-3 (element 4 has none)."""

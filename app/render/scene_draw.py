@@ -114,6 +114,27 @@ def cell_triangle_normals(cells) -> np.ndarray:
 
 
 @ti.data_oriented
+class Corners:
+    """A flat-shaded triangle buffer for GGUI: `capacity` corners (`vertices`), each with its
+    triangle's normal (`normals`) and colour (`corner_colours`), f32. GGUI copies a mesh's whole
+    buffer twice every frame, drawn or not, so the meshes size theirs to what they draw and make a
+    bigger one (`grown_to`) when a frame needs more; a new object, because kernels that write one
+    are compiled for its fields."""
+
+    def __init__(self, capacity: int):
+        self.capacity = int(capacity)
+        self.vertices = ti.Vector.field(3, ti.f32, self.capacity)
+        self.normals = ti.Vector.field(3, ti.f32, self.capacity)
+        self.corner_colours = ti.Vector.field(3, ti.f32, self.capacity)
+
+    def grown_to(self, corners: int, most: int) -> "Corners":
+        """This buffer when it holds `corners`, else one with room for 1.25 x as many (at most `most`)."""
+        if corners <= self.capacity:
+            return self
+        return Corners(min(int(most), max(int(1.25 * corners), 2 * self.capacity)))
+
+
+@ti.data_oriented
 class CellMesh:
     """The Voronoi cells of all elements as one flat-shaded triangle buffer.
 
@@ -147,9 +168,9 @@ class CellMesh:
         self.triangles = ti.Vector.field(3, ti.i32, nt)
         self.body_normals = ti.Vector.field(3, ti.f32, nt)
         self.colours = ti.Vector.field(3, ti.f32, n)
-        self.vertices = ti.Vector.field(3, ti.f32, 3 * nt)
-        self.normals = ti.Vector.field(3, ti.f32, 3 * nt)
-        self.corner_colours = ti.Vector.field(3, ti.f32, 3 * nt)
+        # update() writes every triangle; update_visible() a buffer grown to what it draws, from
+        # a quarter of them (the broken paper wall shows 16 % of its triangles)
+        self.out = Corners(max(3, 3 * (nt // 4)))
         normals = cell_triangle_normals(cells)
         on_box = np.abs(normals).max(axis=1) > 1.0 - 1e-9  # faces on the wall box's faces
         self.lift = ti.field(ti.f32, nt)
@@ -164,6 +185,8 @@ class CellMesh:
         self.face_bond.from_numpy(np.full(nt, -1, np.int32) if face_bonds is None else face_bonds.astype(np.int32))
         self.triangle_offset = ti.field(ti.i32, n + 1)   # CSR: cell e owns triangles [offset[e], offset[e+1])
         self.triangle_offset.from_numpy(cells.triangle_offset.astype(np.int32))
+        self.visible = ti.field(ti.i32, nt)        # update_visible: whether triangle t is drawn
+        self.packed_at = ti.field(ti.i32, nt)      # ... and its place in the packed buffer
         self.mean_triangles = nt / max(n, 1)
         self.set_colours(material_colours(n))
 
@@ -173,32 +196,106 @@ class CellMesh:
             raise ValueError(f"colours must have shape ({self.n_elements}, 3), got {c.shape}")
         self.colours.from_numpy(np.ascontiguousarray(c))
 
+    # the buffer scene.mesh draws (update: triangle t at corners 3 t .. 3 t + 2)
+    vertices = property(lambda self: self.out.vertices)
+    normals = property(lambda self: self.out.normals)
+    corner_colours = property(lambda self: self.out.corner_colours)
+
     def update(self, state, colours=None):
         """Write the world-space corners, normals and colours from `state.elem_pos` and
-        `state.elem_quat` (any float precision); `colours` (N, 3) replaces the element colours."""
+        `state.elem_quat` (any float precision); `colours` (N, 3) replaces the element colours.
+        Triangle t's corners are 3 t .. 3 t + 2; a face inside the wall is a point."""
         if colours is not None:
             self.set_colours(colours)
-        self._update(state.elem_pos, state.elem_quat, state.bond_intact)
+        self.out = self.out.grown_to(3 * self.n_triangles, 3 * self.n_triangles)
+        self._update(state.elem_pos, state.elem_quat, state.bond_intact, self.out)
+
+    def update_visible(self, state, eye, colours=None) -> int:
+        """Write only the triangles seen from the point `eye` (m), packed from corner 0 in triangle
+        order; returns how many corners to draw (`scene.mesh(..., vertex_count=...)`).
+
+        A face inside the wall is left out, and so is a face turned away from the eye: each cell
+        is convex, so its back faces lie behind its own front faces. Software Vulkan shades every
+        vertex it is given on one thread and GGUI copies the whole buffer every frame, so the
+        broken paper wall's 16 % of triangles that can show are all that is written
+        (docs/performance.md). With nothing to show, one degenerate triangle is written."""
+        if colours is not None:
+            self.set_colours(colours)
+        eye = ti.Vector([float(c) for c in eye], ti.f32)
+        while True:
+            corners = 3 * self._update_visible(state.elem_pos, state.elem_quat, state.bond_intact, eye, self.out)
+            grown = self.out.grown_to(corners, 3 * self.n_triangles)
+            if grown is self.out:
+                return max(3, corners)
+            self.out = grown
+
+    @ti.func
+    def _corners(self, t, first, pos: ti.template(), quat: ti.template(), hidden, out: ti.template()):
+        """Triangle t's corners, normal and colour at first .. first + 2 (a point when hidden)."""
+        tri = self.triangles[t]
+        e = self.vertex_owner[tri[0]]
+        q = quat[e]
+        p = pos[e]
+        nrm = ti.cast(quat_rotate(q, self.body_normals[t]), ti.f32)
+        col = self.colours[e]
+        lift = nrm * self.lift[t]
+        for k in ti.static(range(3)):
+            corner = ti.cast(p, ti.f32)
+            if not hidden:
+                corner = ti.cast(p + quat_rotate(q, self.body_vertices[tri[k]]), ti.f32) + lift
+            out.vertices[first + k] = corner
+            out.normals[first + k] = nrm
+            out.corner_colours[first + k] = col
+
+    @ti.func
+    def _inside(self, t, bond_intact: ti.template()):
+        m = self.face_bond[t]
+        return m >= 0 and bond_intact[m] != 0  # a face between two still-bonded cells
 
     @ti.kernel
-    def _update(self, pos: ti.template(), quat: ti.template(), bond_intact: ti.template()):
+    def _update(self, pos: ti.template(), quat: ti.template(), bond_intact: ti.template(), out: ti.template()):
         for t in self.triangles:
-            tri = self.triangles[t]
-            e = self.vertex_owner[tri[0]]
-            q = quat[e]
-            p = pos[e]
-            nrm = ti.cast(quat_rotate(q, self.body_normals[t]), ti.f32)
-            col = self.colours[e]
-            lift = nrm * self.lift[t]
-            m = self.face_bond[t]
-            hidden = m >= 0 and bond_intact[m] != 0  # inside the wall: a point, nothing to rasterise
-            for k in ti.static(range(3)):
-                corner = ti.cast(p, ti.f32)
-                if not hidden:
-                    corner = ti.cast(p + quat_rotate(q, self.body_vertices[tri[k]]), ti.f32) + lift
-                self.vertices[3 * t + k] = corner
-                self.normals[3 * t + k] = nrm
-                self.corner_colours[3 * t + k] = col
+            self._corners(t, 3 * t, pos, quat, self._inside(t, bond_intact), out)
+
+    @ti.kernel
+    def _update_visible(self, pos: ti.template(), quat: ti.template(), bond_intact: ti.template(),
+                        eye: ti.types.vector(3, ti.f32), out: ti.template()) -> ti.i32:
+        for t in self.triangles:
+            seen = 0
+            if not self._inside(t, bond_intact):
+                tri = self.triangles[t]
+                e = self.vertex_owner[tri[0]]
+                q = quat[e]
+                nrm = quat_rotate(q, self.body_normals[t])
+                corner = pos[e] + quat_rotate(q, self.body_vertices[tri[0]])
+                # front-facing: the eye on the outer side of the face's plane
+                seen = ti.cast(nrm.dot(eye - ti.cast(corner, ti.f32)) > 0.0, ti.i32)
+            self.visible[t] = seen
+        total = 0
+        ti.loop_config(serialize=True)  # a prefix sum, so the packed order is the triangles' order
+        for t in range(self.n_triangles):
+            self.packed_at[t] = total
+            total += self.visible[t]
+        for t in self.triangles:  # what fits; the caller grows the buffer and calls again
+            if self.visible[t] != 0 and 3 * self.packed_at[t] + 3 <= ti.static(out.capacity):
+                self._corners(t, 3 * self.packed_at[t], pos, quat, False, out)
+        if total == 0:
+            self._corners(0, 0, pos, quat, True, out)
+        return total
+
+
+@ti.kernel
+def window_image_to_rgb8(buf: ti.types.ndarray(dtype=ti.f32, ndim=3), out: ti.types.ndarray(dtype=ti.u8, ndim=3)):
+    """GGUI's read-back image, (W, H, 4) floats in [0, 1] with rows from the bottom, into an
+    (H, W, 3) uint8 image with rows from the top: one pass on all cores (numpy's strided
+    flip, scale, cast and transpose took 17-26 ms a 1280 x 720 frame)."""
+    w, h = buf.shape[0], buf.shape[1]
+    for bx, by in ti.ndrange((w + 15) // 16, (h + 15) // 16):  # 16 x 16 tiles: both sides stay in cache
+        for i, j in ti.ndrange(16, 16):
+            x, y = bx * 16 + i, by * 16 + j
+            if x < w and y < h:
+                for c in ti.static(range(3)):
+                    out[y, x, c] = ti.cast(ti.min(ti.max(buf[x, h - 1 - y, c], 0.0), 1.0) * 255.0 + 0.5, ti.u8)
 
 
 def cell_face_bonds(model) -> np.ndarray:
@@ -278,7 +375,8 @@ class DebrisMesh:
     size, moved and turned with it, in the element's colour darkened by `DEBRIS_SHADE` (fresh
     fracture surfaces).
 
-    Pieces are packed one after another each frame (a serial prefix sum over the debris slots);
+    `update(eye)` packs the chips' triangles that face the point `eye` one after another (a
+    serial prefix sum over the slots' triangles: a chip is convex, so the others are hidden);
     `vertex_count` is how many corners of `vertices`, `normals`, `corner_colours` to draw.
     """
 
@@ -295,41 +393,56 @@ class DebrisMesh:
         self.chip_normals = ti.Vector.field(3, float, n_tri)
         self.chip_corners.from_numpy(v.reshape(-1, 3).astype(np_float()))
         self.chip_normals.from_numpy(normals.astype(np_float()))
-        self.first = ti.field(ti.i32, debris.cap)   # first output triangle of each slot
-        self.total = ti.field(ti.i32, ())
-        self.vertices = ti.Vector.field(3, ti.f32, 3 * self.capacity)
-        self.normals = ti.Vector.field(3, ti.f32, 3 * self.capacity)
-        self.corner_colours = ti.Vector.field(3, ti.f32, 3 * self.capacity)
+        self.visible = ti.field(ti.i32, self.capacity)    # whether slot d's triangle t (d * n_tri + t) is drawn
+        self.packed_at = ti.field(ti.i32, self.capacity)  # ... and its place in the packed buffer
+        self.out = Corners(3 * min(self.capacity, 1024 * n_tri))
+        self.total = 0
+
+    vertices = property(lambda self: self.out.vertices)
+    normals = property(lambda self: self.out.normals)
+    corner_colours = property(lambda self: self.out.corner_colours)
 
     @property
     def vertex_count(self) -> int:
-        return 3 * int(self.total[None])
+        return 3 * self.total
 
-    def update(self):
+    def update(self, eye):
         d = self.debris
-        self._update(d.pos, d.quat, d.scale, d.owner, d.alive)
+        eye = ti.Vector([float(c) for c in eye], ti.f32)
+        while True:
+            self.total = self._update(d.pos, d.quat, d.scale, d.owner, d.alive, eye, self.out)
+            grown = self.out.grown_to(3 * self.total, 3 * self.capacity)
+            if grown is self.out:
+                return
+            self.out = grown
 
     @ti.kernel
     def _update(self, pos: ti.template(), quat: ti.template(), scale: ti.template(), owner: ti.template(),
-                alive: ti.template()):
+                alive: ti.template(), eye: ti.types.vector(3, ti.f32), out: ti.template()) -> ti.i32:
         c = self.cells
         n_tri = ti.static(self.chip_triangles)
+        for d, t in ti.ndrange(self.debris.cap, n_tri):
+            seen = 0
+            if alive[d]:
+                q = quat[d]
+                nrm = quat_rotate(q, self.chip_normals[t])
+                corner = pos[d] + quat_rotate(q, scale[d] * self.chip_corners[3 * t])
+                seen = ti.cast(nrm.dot(eye - ti.cast(corner, ti.f32)) > 0.0, ti.i32)
+            self.visible[d * n_tri + t] = seen
         total = 0
         ti.loop_config(serialize=True)
-        for d in range(self.debris.cap):
-            self.first[d] = total
-            if alive[d]:
-                total += n_tri
-        self.total[None] = total
-        for d in range(self.debris.cap):
-            if alive[d]:
+        for i in range(self.capacity):
+            self.packed_at[i] = total
+            total += self.visible[i]
+        for d, t in ti.ndrange(self.debris.cap, n_tri):
+            i = d * n_tri + t
+            first = 3 * self.packed_at[i]
+            if self.visible[i] != 0 and first + 3 <= ti.static(out.capacity):
                 q, p, k_scale = quat[d], pos[d], scale[d]
+                nrm = ti.cast(quat_rotate(q, self.chip_normals[t]), ti.f32)
                 col = c.colours[owner[d]] * DEBRIS_SHADE
-                for t in range(n_tri):
-                    out = 3 * (self.first[d] + t)
-                    nrm = ti.cast(quat_rotate(q, self.chip_normals[t]), ti.f32)
-                    for k in ti.static(range(3)):
-                        corner = ti.cast(p + quat_rotate(q, k_scale * self.chip_corners[3 * t + k]), ti.f32)
-                        self.vertices[out + k] = corner
-                        self.normals[out + k] = nrm
-                        self.corner_colours[out + k] = col
+                for k in ti.static(range(3)):
+                    out.vertices[first + k] = ti.cast(p + quat_rotate(q, k_scale * self.chip_corners[3 * t + k]), ti.f32)
+                    out.normals[first + k] = nrm
+                    out.corner_colours[first + k] = col
+        return total

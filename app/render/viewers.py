@@ -26,7 +26,7 @@ from typing import Optional, Protocol
 import numpy as np
 
 from app.render.colours import BALL_COLOUR, COLOR_MODES, cell_shade, element_colours
-from app.render.scene_draw import Camera, CellMesh, DebrisMesh, cell_face_bonds
+from app.render.scene_draw import Camera, CellMesh, DebrisMesh, cell_face_bonds, window_image_to_rgb8
 
 BACKGROUND = (0.11, 0.12, 0.14)
 FLOOR_COLOUR = (0.32, 0.31, 0.29)
@@ -191,7 +191,7 @@ class OffscreenViewer:
                 colours = colours * cell_shade(len(colours))[:, None]
             self._colour_key = key
         if self.cells is not None:
-            self.cells.update(st, colours)
+            self._cell_corners = self.cells.update_visible(st, self.camera.position, colours)
         else:
             self._elem_centres.from_numpy(st.elem_pos.to_numpy().astype(np.float32))
             if colours is not None:
@@ -228,7 +228,8 @@ class OffscreenViewer:
         # its renderables by call order, and a call appearing mid-run (the first ball, the first
         # debris) intermittently dropped the wall or the floor from every later frame.
         if self.cells is not None:
-            scene.mesh(self.cells.vertices, normals=self.cells.normals, per_vertex_color=self.cells.corner_colours)
+            scene.mesh(self.cells.vertices, normals=self.cells.normals, per_vertex_color=self.cells.corner_colours,
+                       vertex_count=self._cell_corners)
         else:
             scene.particles(self._elem_centres, radius=float(sim.model.elem_radius), per_vertex_color=self._elem_colours)
         if self._floor is not None:
@@ -253,7 +254,7 @@ class OffscreenViewer:
             return 0
         if self._debris_mesh is None or self._debris_mesh.debris is not debris:
             self._debris_mesh = DebrisMesh(self.cells, debris)
-        self._debris_mesh.update()
+        self._debris_mesh.update(self.camera.position)
         return self._debris_mesh.vertex_count
 
     def frame(self) -> np.ndarray:
@@ -265,7 +266,8 @@ class OffscreenViewer:
         t0 = time.perf_counter()
         buf = self._window.get_image_buffer_as_numpy()  # (W, H, 4) float in [0, 1], origin bottom left
         t1 = time.perf_counter()
-        img = np.ascontiguousarray((buf[:, ::-1, :3] * 255.0 + 0.5).astype(np.uint8).transpose(1, 0, 2))
+        img = np.empty((buf.shape[1], buf.shape[0], 3), np.uint8)
+        window_image_to_rgb8(buf, img)
         self.timings.update(render_readback=t1 - t0, convert=time.perf_counter() - t1)
         self._drawn = False
         return img
