@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import sys
 import time
 from pathlib import Path
@@ -17,6 +16,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from bench.results_io import stamped  # noqa: E402
 from sim import Scene, Simulation, WallSpec  # noqa: E402
 from sim.scene.brittleness import load_map  # noqa: E402
 
@@ -57,8 +57,7 @@ def main():
                      "levels_H": sim.grouping.top_level, "regroup_map_s": t_map, "regroup_params_s": t_param,
                      "max_element_motion_m": moved, "build_s": build})
         print(rows[-1], flush=True)
-    result = {"machine": f"{platform.processor() or platform.machine()}, {__import__('os').cpu_count()} cores",
-              "arch": "cpu", "rows": rows}
+    result = stamped(arch="cpu", rows=rows)
     Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
 
 

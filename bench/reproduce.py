@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -28,6 +27,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from bench.results_io import stamped  # noqa: E402
+
 SCENE = ROOT / "scenes" / "silhouette.toml"
 IMG = ROOT / "docs" / "img"
 NEW_MAPS = ("tree", "cactus", "arch", "lettering")   # scenes/<name>.toml, shots at brittle pixels
@@ -304,8 +305,7 @@ def main():
     out.write_text(json.dumps({"runs": rows}, indent=2, default=float) + "\n")  # kept should the rest fail
     with ProcessPoolExecutor(max_workers=1) as pool:  # timing alone on the machine, all threads
         step_time = pool.submit(step_time_and_motion, args.seeds[0]).result()
-    result = {"machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
-              "seeds": args.seeds, "frames": args.frames or "scene default", "runs": rows,
+    result = {"machine": stamped()["machine"], "seeds": args.seeds, "frames": args.frames or "scene default", "runs": rows,
               "step_time": step_time, "verdicts": verdicts(rows)}
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2, default=float) + "\n")

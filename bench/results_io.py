@@ -10,8 +10,40 @@ from pathlib import Path
 RESULTS = Path(__file__).resolve().parent / "results"
 
 
+# AMD's x86 families and the models where a core generation starts (from AMD's revision guides):
+# the same "AMD EPYC" name has been Zen 2 on some days here and Zen 3 on others, ~1.5x apart in
+# speed and unlike in what vectorising gains, so every result names the core it ran on
+AMD_CORES = {23: ((0x00, "Zen"), (0x08, "Zen+"), (0x30, "Zen 2")),
+             25: ((0x00, "Zen 3"), (0x10, "Zen 4"), (0x20, "Zen 3"), (0x60, "Zen 4")),
+             26: ((0x00, "Zen 5"),)}
+
+
+def cpu_model(cpuinfo: str | None = None) -> str:
+    """The CPU's model name from /proc/cpuinfo, with family, model and (AMD) core generation:
+    "AMD EPYC, family 23 model 49 (Zen 2)"; "" where /proc/cpuinfo is absent."""
+    if cpuinfo is None:
+        try:
+            cpuinfo = Path("/proc/cpuinfo").read_text()
+        except OSError:
+            return ""
+    fields = {}
+    for line in cpuinfo.splitlines():
+        key, _, value = line.partition(":")
+        fields.setdefault(key.strip(), value.strip())  # the first processor's
+    name = fields.get("model name", "")
+    try:
+        family, model = int(fields["cpu family"]), int(fields["model"])
+    except (KeyError, ValueError):
+        return name
+    core = ""
+    if fields.get("vendor_id") == "AuthenticAMD" and family in AMD_CORES:
+        core = [label for start, label in AMD_CORES[family] if model >= start][-1]
+    return f"{name}, family {family} model {model}" + (f" ({core})" if core else "")
+
+
 def machine() -> str:
-    return f"{platform.processor() or platform.machine()}, {platform.system()}"
+    cpu = cpu_model()
+    return f"{platform.processor() or platform.machine()}, {platform.system()}" + (f", {cpu}" if cpu else "")
 
 
 def stamped(**data) -> dict:

@@ -68,3 +68,16 @@ def test_missing_or_broken_markers_leave_text_alone():
     new, warnings = report.replace_blocks(text, {"stability": "T", "throughput": "U"})
     assert new == text
     assert len(warnings) == 2 and all("not written" in w for w in warnings)
+
+
+def test_machine_names_the_cpu_and_its_core_generation():
+    """Results name the CPU they ran on: this machine's "AMD EPYC" has been Zen 2 and Zen 3 on
+    different days, ~1.5x apart in speed."""
+    from bench.results_io import cpu_model
+    amd = "processor : 0\nvendor_id : AuthenticAMD\ncpu family : {f}\nmodel : {m}\nmodel name : AMD EPYC\n"
+    assert cpu_model(amd.format(f=23, m=49)) == "AMD EPYC, family 23 model 49 (Zen 2)"
+    assert cpu_model(amd.format(f=25, m=1)) == "AMD EPYC, family 25 model 1 (Zen 3)"
+    assert cpu_model(amd.format(f=25, m=17)) == "AMD EPYC, family 25 model 17 (Zen 4)"
+    intel = "vendor_id : GenuineIntel\ncpu family : 6\nmodel : 85\nmodel name : Intel(R) Xeon(R)\n"
+    assert cpu_model(intel) == "Intel(R) Xeon(R), family 6 model 85"
+    assert cpu_model("model name : Some CPU\n") == "Some CPU"  # no family / model lines (ARM)
