@@ -33,6 +33,12 @@ sys.path.insert(0, str(ROOT))
 # off). test_engine.py steps the optimised kernels once against these
 from sim.runtime import QUICK_COMPILE_ENV  # noqa: E402
 os.environ.setdefault(QUICK_COMPILE_ENV, "1")
+# ... and the bond loop one bond at a time: on one thread the frame loop would otherwise compile
+# the 8-lane bond loop (sim.step.bond_lanes), whose kernels take longer to compile; every run on
+# two or more cores uses the scalar loop, so that is the path the suite exercises, and the lanes
+# have tests of their own that ask for them (test_bond_lanes.py, test_skipping.py). A cold-cache
+# run of test_cli.py and test_engine.py took 106 s against 140 s with the lanes (2026-12-25)
+os.environ.setdefault("SHATTERBOX_BOND_LANES", "0")
 
 SCENES = Path(__file__).resolve().parent / "scenes"
 

@@ -84,13 +84,15 @@ def test_saved_state_replays_bit_for_bit(arch):
 def test_the_suites_quick_compile_steps_as_the_optimised_kernels(arch, tmp_path):
     """The suite compiles CPU kernels without Taichi's advanced optimisations
     (SHATTERBOX_QUICK_COMPILE, tests/conftest.py); users' runs compile with them. A ball breaking
-    the tiny wall for 4 frames in a process with the optimised kernels gives what the suite's
-    kernels give here (the same arithmetic in another order, so to rounding, not to the bit: a
-    few bonds on the edge may go the other way, and a break-up grows rounding: an element freed
-    by one such bond flies off on another path). Without sleeping: the optimised step kernel
+    the tiny wall for a frame (its impact: ~290 bonds broken) in a process with the optimised
+    kernels gives what the suite's kernels give here (the same arithmetic in another order, so to
+    rounding, not to the bit: a few bonds on the edge may go the other way). One frame, because a
+    break-up grows rounding: an element freed by one such bond flies off on another path, and by
+    the fourth frame the two compiles of the scalar bond loop broke 346 and 320 bonds (2026-12-25,
+    a Zen 2 host; 291 and 292 after the first). Without sleeping: the optimised step kernel
     compiled in 12.5 s without its code against 20.7 s with it (one cold run each, 2026-12-18)."""
     assert os.environ.get(QUICK_COMPILE_ENV) == "1"
-    frames, scene, overrides = 4, SCENES / "tiny_wall.toml", ["sim.sleep=false"]
+    frames, scene, overrides = 1, SCENES / "tiny_wall.toml", ["sim.sleep=false"]
     code = ("import sys, numpy as np; from sim import Simulation, load_scene; "
             "sim = Simulation.from_scene(load_scene(sys.argv[1], sys.argv[3:]), arch='cpu'); "
             f"[sim.step_frame() for _ in range({frames})]; s = sim.state.to_numpy(); "
@@ -110,9 +112,9 @@ def test_the_suites_quick_compile_steps_as_the_optimised_kernels(arch, tmp_path)
     moved = np.linalg.norm(quick["elem_pos"] - sim.initial_pos, axis=1).max()
     apart = np.linalg.norm(optimised["elem_pos"] - quick["elem_pos"], axis=1)
     assert moved > 0.01
-    # with the bond loop 8 bonds at a time the two compiles round differently (fused multiply-adds
-    # where the other has none): 6 of 320 broken bonds differ, 3 of the 120 elements end 5-9 % of
-    # the largest move apart, the median 0.3 % (2026-12-18; 4e-6 m with the bonds one by one)
+    # the two compiles round differently (fused multiply-adds where the other has none): after the
+    # first frame 1 of 291 broken bonds differs, every element ends within 5 % of the largest move
+    # (0.12 m) of the other compile's, the median 0.03 % (2026-12-25, the scalar bond loop)
     assert np.mean(apart < 0.05 * moved) >= 0.95
     assert np.median(apart) < 0.01 * moved
 
