@@ -8,7 +8,8 @@ Checks the baseline commit out into a temporary folder (`git archive`), then run
 as shipped), one process at a time, interleaved: before, after, before, after... "After" is this
 working tree. From each run's summary: the stepping time (`wall_time_s`: no build, no settling),
 the settling time, the process's whole time, and the answer (fraction of bonds broken, fragments,
-largest fragment's mass fraction, shape IoU), so a speed-up that changed the answer shows.
+largest fragment's mass fraction, shape IoU), so a speed-up that changed the answer shows. The
+table gives the best run of each version against each other, and each round's ratio.
 Writes bench/results/speedup.json and prints a markdown table for BENCHMARKS.md.
 """
 from __future__ import annotations
@@ -57,14 +58,22 @@ def run(version_dir: Path, scene: str, out: Path) -> dict:
     }
 
 
+def round_speedups(before: list[dict], after: list[dict]) -> list[float]:
+    """Each round's speed-up: after over before of the same round. The two runs of a round are
+    minutes apart, so a slow spell of the machine tends to slow both, where the best of each
+    version may pair one's quiet minute with the other's slow one."""
+    return [a["sim_s_per_wall_s"] / b["sim_s_per_wall_s"] for b, a in zip(before, after)]
+
+
 def table(rows: list[dict], baseline: str) -> str:
-    out = [f"| scene | version | dt | stepping | settling | whole run | simulated s / wall s | x {baseline} | bonds broken | fragments | largest fragment | shape IoU |",
-           "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    out = [f"| scene | version | dt | stepping | settling | whole run | simulated s / wall s | x {baseline} | x per round | bonds broken | fragments | largest fragment | shape IoU |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         iou = "-" if r["shape_iou"] is None else f"{r['shape_iou']:.3f}"
+        rounds = " / ".join(f"{x:.2f}" for x in r.get("round_speedups", [])) or "-"
         out.append(f"| {r['scene']} | {r['version']} | {1e6 * r['dt_s']:.1f} us | {r['step_wall_s']:.1f} s | "
                    f"{r['settle_s']:.1f} s | {r['process_s']:.1f} s | {r['sim_s_per_wall_s']:.4f} | "
-                   f"{r['speedup']:.2f} | {r['bonds_broken_fraction']:.3f} | {r['fragments']} | "
+                   f"{r['speedup']:.2f} | {rounds} | {r['bonds_broken_fraction']:.3f} | {r['fragments']} | "
                    f"{r['largest_fragment_mass_fraction']:.3f} | {iou} |")
     return "\n".join(out)
 
@@ -82,6 +91,7 @@ def main(argv=None):
         versions = {f"before ({args.baseline})": checkout(args.baseline, Path(tmp) / "before"),
                     f"after ({head} + working tree)": ROOT}
         best: dict[tuple, dict] = {}
+        runs: dict[tuple, list[dict]] = {}  # every run, in round order
         for rep in range(args.repeats):
             for scene in args.scenes:
                 for v, (name, folder) in enumerate(versions.items()):
@@ -90,14 +100,18 @@ def main(argv=None):
                     print(f"  [{rep + 1}/{args.repeats}] {scene:12s} {name:32s} {r['sim_s_per_wall_s']:.4f} simulated s / wall s "
                           f"(stepping {r['step_wall_s']:.1f} s)", flush=True)
                     key = (scene, name)
+                    runs.setdefault(key, []).append(r)
                     if key not in best or r["step_wall_s"] < best[key]["step_wall_s"]:
                         best[key] = r
     rows = []
     for scene in args.scenes:
-        base = best[(scene, next(iter(versions)))]["sim_s_per_wall_s"]
+        before = next(iter(versions))
+        base = best[(scene, before)]["sim_s_per_wall_s"]
         for name in versions:
             r = dict(best[(scene, name)], scene=scene, version=name)
-            r["speedup"] = r["sim_s_per_wall_s"] / base
+            r["speedup"] = r["sim_s_per_wall_s"] / base  # best against best
+            if name != before:
+                r["round_speedups"] = round_speedups(runs[(scene, before)], runs[(scene, name)])
             rows.append(r)
     data = {"machine": machine(), "date": time.strftime("%Y-%m-%d"), "baseline": args.baseline, "head": head,
             "repeats": args.repeats, "rows": rows}

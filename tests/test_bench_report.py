@@ -1,8 +1,11 @@
 """bench/report.py: a section rendered from a hand-made dict, and marker replacement that leaves the
-text outside the markers byte-identical (no benchmark runs, no Taichi)."""
+text outside the markers byte-identical; bench/speedup.py's table and the machine stamp (no
+benchmark runs, no Taichi)."""
 import json
 import sys
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:  # bench/ is imported from the repository root, as the scripts do
@@ -81,3 +84,17 @@ def test_machine_names_the_cpu_and_its_core_generation():
     intel = "vendor_id : GenuineIntel\ncpu family : 6\nmodel : 85\nmodel name : Intel(R) Xeon(R)\n"
     assert cpu_model(intel) == "Intel(R) Xeon(R), family 6 model 85"
     assert cpu_model("model name : Some CPU\n") == "Some CPU"  # no family / model lines (ARM)
+
+
+def test_speedup_table_gives_each_rounds_ratio_beside_best_against_best():
+    from bench import speedup
+    before = [{"sim_s_per_wall_s": 0.01}, {"sim_s_per_wall_s": 0.02}]
+    after = [{"sim_s_per_wall_s": 0.09}, {"sim_s_per_wall_s": 0.10}]
+    assert speedup.round_speedups(before, after) == pytest.approx([9.0, 5.0])
+    row = {"dt_s": 4e-5, "step_wall_s": 10.0, "settle_s": 1.0, "process_s": 12.0, "sim_s_per_wall_s": 0.10,
+           "bonds_broken_fraction": 0.2, "fragments": 3, "largest_fragment_mass_fraction": 0.9, "shape_iou": None}
+    text = speedup.table([dict(row, scene="s", version="before", speedup=1.0),
+                          dict(row, scene="s", version="after", speedup=5.0, round_speedups=[9.0, 5.0])], "abc")
+    lines = text.splitlines()
+    assert "x per round" in lines[0] and len(lines) == 4
+    assert "| 5.00 | 9.00 / 5.00 |" in lines[3] and "| 1.00 | - |" in lines[2]
