@@ -10,7 +10,8 @@ from pathlib import Path
 RESULTS = Path(__file__).resolve().parent / "results"
 
 
-# AMD's x86 families and the models where a core generation starts (from AMD's revision guides):
+# AMD's x86 families and the models where a core generation starts (the usual ranges; a few
+# laptop and embedded parts differ):
 # the same "AMD EPYC" name has been Zen 2 on some days here and Zen 3 on others, ~1.5x apart in
 # speed and unlike in what vectorising gains, so every result names the core it ran on
 AMD_CORES = {23: ((0x00, "Zen"), (0x08, "Zen+"), (0x30, "Zen 2")),

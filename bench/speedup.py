@@ -90,8 +90,7 @@ def main(argv=None):
     with tempfile.TemporaryDirectory() as tmp:
         versions = {f"before ({args.baseline})": checkout(args.baseline, Path(tmp) / "before"),
                     f"after ({head} + working tree)": ROOT}
-        best: dict[tuple, dict] = {}
-        runs: dict[tuple, list[dict]] = {}  # every run, in round order
+        runs: dict[tuple, list[dict]] = {}  # every run of (scene, version), in round order
         for rep in range(args.repeats):
             for scene in args.scenes:
                 for v, (name, folder) in enumerate(versions.items()):
@@ -99,10 +98,8 @@ def main(argv=None):
                     r = run(folder, scene, Path(tmp) / f"summary_{rep}_{scene}_{v}.json")
                     print(f"  [{rep + 1}/{args.repeats}] {scene:12s} {name:32s} {r['sim_s_per_wall_s']:.4f} simulated s / wall s "
                           f"(stepping {r['step_wall_s']:.1f} s)", flush=True)
-                    key = (scene, name)
-                    runs.setdefault(key, []).append(r)
-                    if key not in best or r["step_wall_s"] < best[key]["step_wall_s"]:
-                        best[key] = r
+                    runs.setdefault((scene, name), []).append(r)
+    best = {key: min(rs, key=lambda r: r["step_wall_s"]) for key, rs in runs.items()}
     rows = []
     for scene in args.scenes:
         before = next(iter(versions))
