@@ -11,9 +11,9 @@ RESULTS = Path(__file__).resolve().parent / "results"
 
 
 # AMD's x86 families and the models where a core generation starts (the usual ranges; a few
-# laptop and embedded parts differ):
-# the same "AMD EPYC" name has been Zen 2 on some days here and Zen 3 on others, ~1.5x apart in
-# speed and unlike in what vectorising gains, so every result names the core it ran on
+# laptop and embedded parts differ). The same "AMD EPYC" name has been Zen 2 on some days here and
+# Zen 3 on others, ~1.5x apart in speed and unlike in what vectorising gains, so every result
+# names the core it ran on
 AMD_CORES = {23: ((0x00, "Zen"), (0x08, "Zen+"), (0x30, "Zen 2")),
              25: ((0x00, "Zen 3"), (0x10, "Zen 4"), (0x20, "Zen 3"), (0x60, "Zen 4")),
              26: ((0x00, "Zen 5"),)}
