@@ -4,9 +4,9 @@ floor, debris, balls).
 
     python bench/ggui_draw_leak.py [--frames 150] [--out bench/results/ggui_draw_leak.json]
 
-Each case runs in its own process. GGUI (Taichi 1.7) makes a new renderable, pipeline bind and
-uniform buffer for every draw call of every frame; on software Vulkan (Mesa 22.3 lavapipe,
-Debian 12) each such draw leaves ~0.3 MB allocated for good (2026-12-16: 0.00, 0.31 and 1.19 MB
+Each case runs in its own process, without and with sim/vulkan_layer (which the app enables).
+GGUI (Taichi 1.7) makes a new renderable, pipeline bind and uniform buffer for every draw call
+of every frame; on software Vulkan (Mesa 22.3 lavapipe, Debian 12) each such draw leaves ~0.3 MB allocated for good (2026-12-16: 0.00, 0.31 and 1.19 MB
 a frame for 0, 1 and 4 draws). heaptrack puts the allocations on lavapipe's queue thread, in
 libvulkan_lvp.so; Mesa 22.3 compiles a shader variant with the uniforms inlined at each pipeline
 bind (lvp_execute.c, update_inline_shader_state) and neither caches nor frees it, which fits.
@@ -29,6 +29,9 @@ from bench.results_io import RESULTS, mesa_version, stamped, write_results  # no
 
 CASE = """
 import sys, numpy as np, taichi as ti
+if sys.argv[3] == "1":
+    from sim.vulkan_layer import enable
+    enable()
 ti.init(arch=ti.cpu, log_level=ti.ERROR, offline_cache_max_size_of_files=1 << 30)
 draws, frames = int(sys.argv[1]), int(sys.argv[2])
 def rss():
@@ -52,13 +55,13 @@ print(samples[frames // 5], samples[-1])
 """
 
 
-def run_case(draws: int, frames: int) -> dict:
-    env = {**os.environ, "LP_NUM_THREADS": os.environ.get("LP_NUM_THREADS", "1")}
-    res = subprocess.run([sys.executable, "-c", CASE, str(draws), str(frames)], capture_output=True, text=True,
-                         env=env, timeout=600, check=True)
+def run_case(draws: int, frames: int, layer: bool) -> dict:
+    env = {**os.environ, "LP_NUM_THREADS": os.environ.get("LP_NUM_THREADS", "1"), "PYTHONPATH": str(ROOT)}
+    res = subprocess.run([sys.executable, "-c", CASE, str(draws), str(frames), "1" if layer else "0"],
+                         capture_output=True, text=True, env=env, timeout=600, check=True)
     first, last = map(float, res.stdout.split()[-2:])
     counted = frames - 1 - frames // 5   # frames after the first fifth (warm-up: pipelines, caches)
-    return {"draws_per_frame": draws, "frames": frames, "rss_mb_at_fifth": round(first, 1), "rss_mb_end": round(last, 1),
+    return {"draws_per_frame": draws, "vulkan_layer": layer, "frames": frames, "rss_mb_at_fifth": round(first, 1), "rss_mb_end": round(last, 1),
             "mb_per_frame": round((last - first) / counted, 3)}
 
 
@@ -68,7 +71,7 @@ def main(argv=None):
     p.add_argument("--out", default=str(RESULTS / "ggui_draw_leak.json"))
     args = p.parse_args(argv)
     import taichi
-    cases = [run_case(d, args.frames) for d in (0, 1, 4)]
+    cases = [run_case(d, args.frames, layer) for layer in (False, True) for d in (0, 1, 4)]
     write_results(args.out, stamped(taichi=".".join(map(str, taichi.__version__)), mesa_vulkan_drivers=mesa_version(),
                                     cases=cases))
 

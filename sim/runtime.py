@@ -75,6 +75,9 @@ def init_taichi(arch: str = "cpu", precision: str = "f32", *, force: bool = Fals
     options = {"cpu_max_num_threads": env_threads("SHATTERBOX_CPU_THREADS") or usable_cpu_count()}
     if arch == "cpu" and os.environ.get(QUICK_COMPILE_ENV, "").strip() == "1":
         options["advanced_optimization"] = False
+    if arch != "cpu":  # before Taichi creates its Vulkan instance (a GPU backend may be Vulkan)
+        from sim.vulkan_layer import enable
+        enable(warn=arch == "vulkan")
     ti.init(arch=getattr(ti, ARCHES[arch]), default_fp=fp, default_ip=ti.i32, random_seed=0,
             offline_cache=True, offline_cache_max_size_of_files=OFFLINE_CACHE_BYTES, log_level=ti.WARN, **options)
     return current_arch()

@@ -7,7 +7,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 # rank of each part; a part may import parts of lower rank only (and itself)
-SIM = {"scene": 0, "runtime": 1, "build": 2, "fracture": 3, "step": 3, "measure": 3, "simulation": 4, "grouping": 4,
+SIM = {"scene": 0, "vulkan_layer": 0, "runtime": 1, "build": 2, "fracture": 3, "step": 3, "measure": 3, "simulation": 4, "grouping": 4,
        "__init__": 5}
 APP = {"render": 0, "export": 1, "sandbox": 2, "commands": 3, "cli": 4, "__main__": 4, "__init__": 4}
 

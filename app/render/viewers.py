@@ -133,6 +133,8 @@ class OffscreenViewer:
         from sim.runtime import current_arch
         if current_arch() is None:
             raise RuntimeError("Taichi is not initialised: make the Simulation before drawing it")
+        from sim.vulkan_layer import enable
+        enable()  # GGUI's Vulkan instance is created with the window
         try:
             self._window = ti.ui.Window(self.title, self.size, vsync=False, show_window=self.show_window)
         except Exception as exc:  # noqa: BLE001  (GGUI raises plain RuntimeError/Exception)
