@@ -7,8 +7,8 @@ Each case runs in its own process: a kernel of two parallel loops (a descriptor 
 samples the process's resident memory and memory mappings after a warm-up fifth and at the end,
 and times the launches. Without the layer lavapipe never refuses a descriptor set, so Taichi (which
 frees them a pool at a time) keeps every one; on Mesa 25 each is a memory mapping and the process
-dies at the kernel's 65,530. Then the default scene's whole run on `--arch vulkan` with the layer,
-which without it does not finish on Mesa 25 (`--scene-run`).
+dies at the kernel's 65,530. `--scene-run` adds `shatterbox run scenes/default.toml --arch vulkan`
+without and with the layer.
 """
 from __future__ import annotations
 
@@ -55,11 +55,15 @@ for n in range(1, launches + 1):
 ti.sync()
 seconds = time.perf_counter() - t0
 samples["end"] = sample()
-print(json.dumps({"samples": samples, "us_per_launch": 1e6 * seconds / (launches - launches // 5)}))
+from sim.vulkan_layer import stats
+print(json.dumps({"samples": samples, "us_per_launch": 1e6 * seconds / (launches - launches // 5),
+                  "layer_stats": stats()}))
 """
 
 
 def run_case(layer: bool, launches: int) -> dict:
+    """One process's launches; `layer_stats` is what the layer held at the end (all 0 without it:
+    a copy the loader never used)."""
     env = {**os.environ, "PYTHONPATH": str(ROOT), "SHATTERBOX_VULKAN_LAYER": "1" if layer else "0"}
     with tempfile.TemporaryDirectory() as tmp:
         script = Path(tmp) / "launches.py"  # a file: Taichi reads a kernel's source
@@ -75,17 +79,23 @@ def run_case(layer: bool, launches: int) -> dict:
     counted = launches - launches // 5
     case.update(rss_mb_warm=round(rss0, 1), rss_mb_end=round(rss1, 1),
                 kb_per_launch=round(1024 * (rss1 - rss0) / counted, 4), mappings_warm=maps0, mappings_end=maps1,
-                us_per_launch=round(out["us_per_launch"], 1))
+                us_per_launch=round(out["us_per_launch"], 1), layer_stats=out["layer_stats"])
     return case
 
 
-def scene_run() -> dict:
-    """The default scene's `shatterbox run --arch vulkan`, with the layer."""
+def scene_run(layer: bool) -> dict:
+    """The default scene's `shatterbox run --arch vulkan`: its exit code, time, steps and bonds broken."""
+    env = {**os.environ, "SHATTERBOX_VULKAN_LAYER": "1" if layer else "0"}
     t0 = time.perf_counter()
     res = subprocess.run([sys.executable, "-m", "app", "run", "scenes/default.toml", "--arch", "vulkan"],
-                         capture_output=True, text=True, timeout=3600, cwd=ROOT)
-    return {"scene": "scenes/default.toml", "arch": "vulkan", "exit_code": res.returncode,
-            "wall_s": round(time.perf_counter() - t0, 1), "tail": res.stdout.strip().splitlines()[-1:]}
+                         capture_output=True, text=True, timeout=3600, cwd=ROOT, env=env)
+    run = {"layer": layer, "exit_code": res.returncode, "wall_s": round(time.perf_counter() - t0, 1)}
+    try:
+        summary, _ = json.JSONDecoder().raw_decode(res.stdout[res.stdout.index("{"):])
+        run.update({key: summary.get(key) for key in ("steps", "wall_time_s", "bonds_broken", "completed")})
+    except ValueError:
+        run["error"] = (res.stderr.strip().splitlines() or ["(no message)"])[-1][:300]
+    return run
 
 
 def main(argv=None):
@@ -99,7 +109,7 @@ def main(argv=None):
     for layer in (False, True, False, True):  # alternated: the launch times of a noisy machine
         cases.append(run_case(layer, args.launches))
         print(json.dumps(cases[-1]), flush=True)
-    extra = {"default_scene_run": scene_run()} if args.scene_run else {}
+    extra = {"default_scene_runs": [scene_run(False), scene_run(True)]} if args.scene_run else {}
     write_results(args.out, stamped(taichi=".".join(map(str, taichi.__version__)), mesa_vulkan_drivers=mesa_version(),
                                     cases=cases, **extra))
 

@@ -194,6 +194,41 @@ def test_a_neighbour_list_overflow_stops_the_run_with_a_diagnosis():
         sim.check_health()
 
 
+def _teschner_bucket(cell, n_buckets):
+    """sim.step.forces.hash_cell in numpy (i32 products wrap as the kernel's do)."""
+    c = np.asarray(cell, dtype=np.int32)
+    with np.errstate(over="ignore"):
+        h = (c[0] * np.int32(73856093)) ^ (c[1] * np.int32(19349663)) ^ (c[2] * np.int32(83492791))
+    return int(h & (n_buckets - 1))
+
+
+def test_three_full_cells_in_one_grid_bucket_do_not_overflow_it():
+    """A heap of pieces fills cells of the hashed grid with up to 8 centres each, and a bucket may
+    take several cells: the default wall laid flat filled one to 18-22 (sim/step/neighbours.py),
+    and 16 overflowed in the app. Three cells of 8 (cubes of side 2.05 r, no overlaps) that hash to
+    one bucket: every element still finds its 6 neighbours and the run goes on."""
+    from sim import scene_from_dict
+    r = 0.017
+    cell = 3.0 * r   # the grid's cell: 2 r + the default skin of 1 r
+    n_buckets = 64   # 24 elements: the table's smallest size
+    first = (0, 30, 0)
+    cells = [first]
+    for c in ((x, y, z) for x in range(0, 80, 3) for y in range(30, 60, 3) for z in range(0, 80, 3)):
+        if len(cells) < 3 and c != first and _teschner_bucket(c, n_buckets) == _teschner_bucket(first, n_buckets):
+            cells.append(c)
+    corners = 0.25 * r + 2.05 * r * np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+    pos = np.concatenate([np.asarray(c) * cell + corners for c in cells])
+    scene = scene_from_dict({"elements": {"positions_m": pos.tolist(), "radius_m": r}, "floor": {"enabled": False},
+                             "sim": {"dt_s": 1e-6, "frame_rate_hz": 1e5, "gravity_m_s2": [0.0, 0.0, 0.0]}})
+    sim = Simulation.from_scene(scene, arch="cpu")
+    sim.step(1)
+    grid = sim.solver.grid
+    assert len(cells) == 3 and grid.n_buckets == n_buckets
+    sim.check_health()  # no overflow (at a capacity of 16: "overflowed by 8")
+    # each corner's 3 edges (2.05 r) and 3 face diagonals (2.9 r) are within 3 r; the body diagonal is not
+    assert (grid.nbr_count.to_numpy() == 6).all()
+
+
 def _leapfrog_growth(stiffness, damping, h):
     """Largest |eigenvalue| of one step of velocity Verlet with the dashpots fed the half-step
     velocity (as the kernels do), unit masses: (x_n, v_{n-1/2}) -> (x_{n+1}, v_{n+1/2})."""

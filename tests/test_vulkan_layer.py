@@ -7,38 +7,15 @@ the old: few pools and sets stay alive however many launches run.
 """
 import json
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 from conftest import vulkan_probe
 
+from bench.vulkan_pool_layer import run_case
 from sim import vulkan_layer
 
-ROOT = Path(__file__).resolve().parent.parent
-
 LAUNCHES = 5000
-SCRIPT = f"""
-import json, sys
-from sim.runtime import init_taichi
-import taichi as ti
-init_taichi("vulkan")
-from sim.vulkan_layer import stats
-a = ti.field(ti.f32, 1000)
-
-@ti.kernel
-def two_tasks():
-    for i in a:
-        a[i] += 1.0
-    for i in a:
-        a[i] *= 0.5
-
-for _ in range({LAUNCHES}):
-    two_tasks()
-ti.sync()
-print(json.dumps(stats()))
-"""
 
 
 def _require(condition: bool, reason: str):
@@ -49,21 +26,19 @@ def _require(condition: bool, reason: str):
 
 
 @pytest.mark.vulkan
-def test_taichi_moves_to_new_descriptor_pools_and_frees_the_old(tmp_path):
+def test_taichi_moves_to_new_descriptor_pools_and_frees_the_old():
     _require(vulkan_layer.build() is not None, "no C compiler or Vulkan headers (Debian: gcc libvulkan-dev)")
     available, reason = vulkan_probe()
     _require(available, f"Taichi's Vulkan backend is not available: {reason}")
-    script = tmp_path / "launches.py"  # a file: Taichi reads a kernel's source
-    script.write_text(SCRIPT)
-    run = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300, cwd=ROOT,
-                         env={**os.environ, "PYTHONPATH": str(ROOT)})
-    assert run.returncode == 0, run.stderr[-2000:]
-    held = json.loads(run.stdout.strip().splitlines()[-1])
+    case = run_case(layer=True, launches=LAUNCHES)  # a kernel of two loops, a sync every 200 launches
+    assert case["exit_code"] == 0, case.get("error")
+    held = case["layer_stats"]
     sets = 2 * LAUNCHES  # a descriptor set per task
     # Taichi's pools take 64 sets: it was refused once per pool filled, and the full ones are gone
     assert held["refused"] >= sets // 64 - 1
     assert held["pools_alive"] <= 3
     assert held["sets_alive"] <= 3 * 64
+    assert case["mappings_end"] - case["mappings_warm"] < 100  # without it on Mesa 25: 2 a launch, 8,000
 
 
 def test_enable_names_the_layer_for_the_loader(monkeypatch):

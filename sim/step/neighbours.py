@@ -29,9 +29,13 @@ from sim.step.forces import hash_cell, same_cell
 # skin of 1 r); 48 never overflows without deep overlaps (an overflow is counted and reported by
 # check_health)
 NEIGHBOUR_CAPACITY = 48
-# elements per bucket: a cell of 3r holds at most ~5 spheres of radius r, and one bucket in ~10
-# shares two cells (twice as many buckets as elements)
-BUCKET_CAPACITY = 16
+# elements per bucket: a cell of 3r holds ~5 centres of a packing (up to 8 without overlaps), and
+# a bucket may take several cells (twice as many buckets as elements). 16 overflowed in the app
+# (2026-12-25, a 10-minute soak: the wall's pieces in a heap on the floor): the default wall laid
+# flat in 1000 random places filled a bucket to 18 once at its packing density, to 22 squeezed to
+# 0.8 of its spacing (38 times over 16, never over 24). 32 costs 64 B more per bucket, 134 MB at 10^6
+# elements; the loops read min(count, capacity) slots, so no time
+BUCKET_CAPACITY = 32
 BALL_LIST_CAPACITY = 2048  # elements within reach of one ball (a 0.08 m ball touches ~200)
 # balls one element can touch at once: more than 4 balls within reach of one element is a pile of
 # balls, and the overflow is reported like any other
