@@ -22,10 +22,10 @@ Needs Xvfb, xdotool and Vulkan (Debian: xvfb xdotool mesa-vulkan-drivers libvulk
 
 On Mesa 22.3 lavapipe (Debian 12's) it does not pass: the app's memory grows ~6 MB/s, ~0.3 MB per
 GGUI draw call per frame, whatever the app does (bench/ggui_draw_leak.py shows it without the app;
-bench/results/app_soak_mesa22.json: +3731 MB). On Mesa 25.0 (bookworm-backports; the app on its default
-arch cpu: Taichi's Vulkan compute backend segfaults on Mesa 25) it passes: +80.7 MB after the warm-up in 10 minutes, 408 actions, no error
-(bench/results/app_soak.json, 2026-12-16); the ~7.5 MB/min left is what GGUI still keeps per draw
-on Mesa 25 (0.004 MB per draw call per frame).
+bench/results/app_soak_mesa22.json: +3731 MB). On Mesa 25.0 (bookworm-backports) it passes: +80.7 MB
+after the warm-up in 10 minutes, 408 actions, no error (2026-12-16), the ~7.5 MB/min being GGUI's
+descriptor sets (0.004 MB per draw call per frame); with sim/vulkan_layer, which lets Taichi free
+them, +10.4 MB, 480 actions, no error (bench/results/app_soak.json, 2026-12-25).
 """
 from __future__ import annotations
 

@@ -11,9 +11,10 @@ a frame for 0, 1 and 4 draws). heaptrack puts the allocations on lavapipe's queu
 libvulkan_lvp.so; Mesa 22.3 compiles a shader variant with the uniforms inlined at each pipeline
 bind (lvp_execute.c, update_inline_shader_state) and neither caches nor frees it, which fits.
 Nothing on the app's side frees it: memory grows with draw calls x frames, whatever is drawn.
-Mesa 25.0 (Debian bookworm-backports) does not leak: 0.000, 0.004 and
-0.016 MB a frame (2026-12-16; bench/results/ggui_draw_leak.json, Mesa 22.3's in
-ggui_draw_leak_mesa22.json). Writes the MB per frame of each case.
+Mesa 25.0 (Debian bookworm-backports) keeps only 0.000, 0.004 and 0.016 MB a frame (2026-12-16),
+the draws' descriptor sets (Taichi frees them a pool at a time, and lavapipe never fills a pool);
+with the layer 0.000, -0.000 and -0.001 (2026-12-25; bench/results/ggui_draw_leak.json, Mesa
+22.3's in ggui_draw_leak_mesa22.json). Writes the MB per frame of each case.
 """
 from __future__ import annotations
 
