@@ -214,16 +214,25 @@ class Simulation:
             rows = np.flatnonzero(~np.isfinite(values).all(axis=1))
             if len(rows):
                 bad[name] = rows
-        overflow = int(self.solver.grid.overflow[None])
-        if overflow:
-            from sim.step.neighbours import BUCKET_CAPACITY, ELEMENT_BALLS
+        overflow = self.solver.grid.overflow.to_numpy()
+        if overflow.any():
+            from sim.step.neighbours import BUCKET_CAPACITY, ELEMENT_BALLS, OVERFLOW_KINDS
             g = self.solver.grid
+            capacity = {"neighbour list": f"{g.list_capacity} elements within 2 r + skin of an element",
+                        "grid bucket": f"{BUCKET_CAPACITY} elements per grid bucket",
+                        "balls of an element": f"{ELEMENT_BALLS} balls within reach of an element",
+                        "ball list": f"{g.ball_capacity} elements within reach of a ball"}
+            cause = {"neighbour list": "elements overlap deeply: reduce sim.neighbour_skin_radii or the initial overlaps",
+                     "grid bucket": "elements are packed far denser than a packing",
+                     "balls of an element": "balls pile up: fewer or smaller balls",
+                     "ball list": "a ball is buried in elements: a smaller ball"}
+            full = [kind for kind, n in zip(OVERFLOW_KINDS, overflow) if n > 0]
+            said = "; ".join(f"the {kind} by {int(overflow[OVERFLOW_KINDS.index(kind)])} (capacity "
+                             f"{capacity[kind]}: {cause[kind]})" for kind in full)
             raise SimulationDiverged(
-                f"by step {st.steps} (t = {self.time_s:.6g} s) a neighbour list or grid bucket overflowed by {overflow} "
-                f"(capacities: {g.list_capacity} elements within 2 r + skin of an element, {ELEMENT_BALLS} balls per "
-                f"element, {g.ball_capacity} elements per ball, {BUCKET_CAPACITY} elements per grid bucket): elements "
-                f"overlap deeply or balls pile up, so contacts were missed; reduce sim.neighbour_skin_radii or the "
-                f"initial overlaps", st.steps, {"neighbour overflow": overflow})
+                f"by step {st.steps} (t = {self.time_s:.6g} s) contacts were missed: overflowed {said}",
+                st.steps, {"neighbour overflow": int(overflow.max()),
+                           **{f"{kind} overflow": int(n) for kind, n in zip(OVERFLOW_KINDS, overflow) if n > 0}})
         speed = np.linalg.norm(vel, axis=1)
         limit = self.speed_limit_m_s(with_start=False)  # the start's part only where it matters: the same answer
         if speed.max(initial=0.0) > limit:

@@ -190,7 +190,8 @@ def test_a_neighbour_list_overflow_stops_the_run_with_a_diagnosis():
                              "sim": {"dt_s": 1e-7, "frame_rate_hz": 1e6, "allow_unstable_dt": True}})
     sim = Simulation.from_scene(scene, arch="cpu")
     sim.step(1)
-    with pytest.raises(SimulationDiverged, match=r"neighbour list or grid bucket overflowed by 11 \(capacities: 48"):
+    with pytest.raises(SimulationDiverged, match=r"contacts were missed: overflowed the neighbour list by 11 "
+                                                 r"\(capacity 48 elements within 2 r \+ skin of an element: elements overlap deeply"):
         sim.check_health()
 
 
@@ -224,7 +225,7 @@ def test_three_full_cells_in_one_grid_bucket_do_not_overflow_it():
     sim.step(1)
     grid = sim.solver.grid
     assert len(cells) == 3 and grid.n_buckets == n_buckets
-    sim.check_health()  # no overflow (at a capacity of 16: "overflowed by 8")
+    sim.check_health()  # no overflow (at a capacity of 16: "overflowed the grid bucket by 8")
     # each corner's 3 edges (2.05 r) and 3 face diagonals (2.9 r) are within 3 r; the body diagonal is not
     assert (grid.nbr_count.to_numpy() == 6).all()
 

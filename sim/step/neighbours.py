@@ -40,6 +40,8 @@ BALL_LIST_CAPACITY = 2048  # elements within reach of one ball (a 0.08 m ball to
 # balls one element can touch at once: more than 4 balls within reach of one element is a pile of
 # balls, and the overflow is reported like any other
 ELEMENT_BALLS = 4
+# what can overflow, as indices of NeighbourGrid.overflow (check_health says which one did)
+OVERFLOW_KINDS = ("neighbour list", "grid bucket", "balls of an element", "ball list")
 
 
 def _next_pow2(n: int) -> int:
@@ -72,13 +74,14 @@ class NeighbourGrid:
         # 1 when the last step's second loop filled the buckets: the next step's first loop empties
         # them (emptying 2n buckets every step was ~3 % of a step; lists are remade every ~100)
         self.buckets_filled = ti.field(ti.i32, ())
-        self.overflow = ti.field(ti.i32, ())        # most bodies a list or bucket had beyond capacity
+        self.overflow = ti.field(ti.i32, len(OVERFLOW_KINDS))  # most bodies beyond capacity, by OVERFLOW_KINDS
 
     @ti.func
     def reset(self):
         """A fresh run: counters at zero, lists made at the next step."""
         self.builds[None] = 0
-        self.overflow[None] = 0
+        for kind in ti.static(range(len(OVERFLOW_KINDS))):
+            self.overflow[kind] = 0
         self.rebuild_request[None] = 2
         for p in ti.static(range(2)):
             self.drift2[p] = 0.0
@@ -145,7 +148,7 @@ class NeighbourGrid:
         if slot < BUCKET_CAPACITY:
             self.bucket_elem[h, slot] = i
         else:
-            ti.atomic_max(self.overflow[None], slot + 1 - BUCKET_CAPACITY)
+            ti.atomic_max(self.overflow[1], slot + 1 - BUCKET_CAPACITY)
         if i == 0:
             self.builds[None] += 1
 
@@ -170,7 +173,7 @@ class NeighbourGrid:
                         self.nbr_list[i, ti.min(count, cap)] = j
                         count += ti.cast(ok, ti.i32)
         if count > cap:
-            ti.atomic_max(self.overflow[None], count - cap)
+            ti.atomic_max(self.overflow[0], count - cap)
             count = cap
         _sort_row(self.nbr_list, i, 0, count)
         self.nbr_count[i] = count
@@ -189,7 +192,7 @@ class NeighbourGrid:
                 self.elem_ball[i, ti.min(count, ELEMENT_BALLS)] = k
                 count += 1
         if count > ELEMENT_BALLS:
-            ti.atomic_max(self.overflow[None], count - ELEMENT_BALLS)
+            ti.atomic_max(self.overflow[2], count - ELEMENT_BALLS)
             count = ELEMENT_BALLS
         self.elem_ball_count[i] = count
 
@@ -215,7 +218,7 @@ class NeighbourGrid:
                             count += 1
                     _sort_row(self.ball_list, k, first, ti.min(count, cap))
         if count > cap:
-            ti.atomic_max(self.overflow[None], count - cap)
+            ti.atomic_max(self.overflow[3], count - cap)
             count = cap
         self.ball_count[k] = count
         self.ball_pos_at_build[k] = xk
