@@ -61,6 +61,10 @@ print(json.dumps({"samples": samples, "us_per_launch": 1e6 * seconds / (launches
 """
 
 
+def _last_line(text: str) -> str:
+    return (text.strip().splitlines() or ["(no message)"])[-1][:300]
+
+
 def run_case(layer: bool, launches: int) -> dict:
     """One process's launches; `layer_stats` is what the layer held at the end (all 0 without it:
     a copy the loader never used)."""
@@ -72,7 +76,7 @@ def run_case(layer: bool, launches: int) -> dict:
                              env=env, timeout=1200, cwd=ROOT)
     case = {"layer": layer, "launches": launches, "exit_code": res.returncode}
     if res.returncode != 0:
-        case["error"] = (res.stderr.strip().splitlines() or ["(no message)"])[-1][:300]
+        case["error"] = _last_line(res.stderr)
         return case
     out = json.loads(res.stdout.strip().splitlines()[-1])
     (rss0, maps0), (rss1, maps1) = out["samples"]["warm"], out["samples"]["end"]
@@ -94,7 +98,7 @@ def scene_run(layer: bool) -> dict:
         summary, _ = json.JSONDecoder().raw_decode(res.stdout[res.stdout.index("{"):])
         run.update({key: summary.get(key) for key in ("steps", "wall_time_s", "bonds_broken", "completed")})
     except ValueError:
-        run["error"] = (res.stderr.strip().splitlines() or ["(no message)"])[-1][:300]
+        run["error"] = _last_line(res.stderr)
     return run
 
 

@@ -226,13 +226,11 @@ class Simulation:
                      "grid bucket": "elements are packed far denser than a packing",
                      "balls of an element": "balls pile up: fewer or smaller balls",
                      "ball list": "a ball is buried in elements: a smaller ball"}
-            full = [kind for kind, n in zip(OVERFLOW_KINDS, overflow) if n > 0]
-            said = "; ".join(f"the {kind} by {int(overflow[OVERFLOW_KINDS.index(kind)])} (capacity "
-                             f"{capacity[kind]}: {cause[kind]})" for kind in full)
+            over = {kind: int(n) for kind, n in zip(OVERFLOW_KINDS, overflow) if n > 0}
+            said = "; ".join(f"the {kind} by {n} (capacity {capacity[kind]}: {cause[kind]})" for kind, n in over.items())
             raise SimulationDiverged(
                 f"by step {st.steps} (t = {self.time_s:.6g} s) contacts were missed: overflowed {said}",
-                st.steps, {"neighbour overflow": int(overflow.max()),
-                           **{f"{kind} overflow": int(n) for kind, n in zip(OVERFLOW_KINDS, overflow) if n > 0}})
+                st.steps, {"neighbour overflow": max(over.values()), **{f"{kind} overflow": n for kind, n in over.items()}})
         speed = np.linalg.norm(vel, axis=1)
         limit = self.speed_limit_m_s(with_start=False)  # the start's part only where it matters: the same answer
         if speed.max(initial=0.0) > limit:

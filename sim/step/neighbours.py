@@ -42,6 +42,7 @@ BALL_LIST_CAPACITY = 2048  # elements within reach of one ball (a 0.08 m ball to
 ELEMENT_BALLS = 4
 # what can overflow, as indices of NeighbourGrid.overflow (check_health says which one did)
 OVERFLOW_KINDS = ("neighbour list", "grid bucket", "balls of an element", "ball list")
+LIST_OVERFLOW, BUCKET_OVERFLOW, ELEMENT_BALLS_OVERFLOW, BALL_LIST_OVERFLOW = range(len(OVERFLOW_KINDS))
 
 
 def _next_pow2(n: int) -> int:
@@ -148,7 +149,7 @@ class NeighbourGrid:
         if slot < BUCKET_CAPACITY:
             self.bucket_elem[h, slot] = i
         else:
-            ti.atomic_max(self.overflow[1], slot + 1 - BUCKET_CAPACITY)
+            ti.atomic_max(self.overflow[BUCKET_OVERFLOW], slot + 1 - BUCKET_CAPACITY)
         if i == 0:
             self.builds[None] += 1
 
@@ -173,7 +174,7 @@ class NeighbourGrid:
                         self.nbr_list[i, ti.min(count, cap)] = j
                         count += ti.cast(ok, ti.i32)
         if count > cap:
-            ti.atomic_max(self.overflow[0], count - cap)
+            ti.atomic_max(self.overflow[LIST_OVERFLOW], count - cap)
             count = cap
         _sort_row(self.nbr_list, i, 0, count)
         self.nbr_count[i] = count
@@ -192,7 +193,7 @@ class NeighbourGrid:
                 self.elem_ball[i, ti.min(count, ELEMENT_BALLS)] = k
                 count += 1
         if count > ELEMENT_BALLS:
-            ti.atomic_max(self.overflow[2], count - ELEMENT_BALLS)
+            ti.atomic_max(self.overflow[ELEMENT_BALLS_OVERFLOW], count - ELEMENT_BALLS)
             count = ELEMENT_BALLS
         self.elem_ball_count[i] = count
 
@@ -218,7 +219,7 @@ class NeighbourGrid:
                             count += 1
                     _sort_row(self.ball_list, k, first, ti.min(count, cap))
         if count > cap:
-            ti.atomic_max(self.overflow[3], count - cap)
+            ti.atomic_max(self.overflow[BALL_LIST_OVERFLOW], count - cap)
             count = cap
         self.ball_count[k] = count
         self.ball_pos_at_build[k] = xk
