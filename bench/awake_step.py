@@ -17,6 +17,8 @@ ratios to bench/results/<out>.json.
 A variant is `key=value[,key=value]` of:
 - threads=N: sim.frame_loop_threads (1: one core; 0: all Taichi's CPU threads)
 - lanes=0|1: SHATTERBOX_BOND_LANES (the bond loop 8 bonds at a time, sim/step/bond_lanes.py)
+- breaking=0: no bond or anchor breaks from the first timed window on (Control.breaking_enabled,
+  as while settling): what the breaking tests cost (the states then drift further apart)
 - any scene key given as section.key=value (as `--set` takes it), e.g. material.rotational_inertia_scale=1.4
 """
 from __future__ import annotations
@@ -34,25 +36,27 @@ sys.path.insert(0, str(ROOT))
 from bench.results_io import save_results, stamped  # noqa: E402
 
 
-def parse_variant(text: str) -> tuple[dict, list]:
-    """(environment, scene overrides) of one variant."""
-    env, overrides = {}, []
+def parse_variant(text: str) -> tuple[dict, list, dict]:
+    """(environment, scene overrides, run-time controls) of one variant."""
+    env, overrides, controls = {}, [], {}
     for item in filter(None, text.split(",")):
         key, _, value = item.partition("=")
         if key == "threads":
             overrides.append(f"sim.frame_loop_threads={int(value)}")
         elif key == "lanes":
             env["SHATTERBOX_BOND_LANES"] = value
+        elif key == "breaking":
+            controls["breaking_enabled"] = int(value)
         elif "." in key:
             overrides.append(item)
         else:
-            raise SystemExit(f"awake_step: variant {text!r}: unknown key {key!r} (threads, lanes or section.key)")
-    return env, overrides
+            raise SystemExit(f"awake_step: variant {text!r}: unknown key {key!r} (threads, lanes, breaking or section.key)")
+    return env, overrides, controls
 
 
 def make_variant(scene_path: str, text: str, frame: int):
     from sim import Simulation, load_scene
-    env, overrides = parse_variant(text)
+    env, overrides, controls = parse_variant(text)
     saved = {k: os.environ.get(k) for k in env}
     os.environ.update(env)  # read when the simulation's structure is fixed (its kernels)
     try:
@@ -62,6 +66,8 @@ def make_variant(scene_path: str, text: str, frame: int):
             os.environ.pop(k, None) if v is None else os.environ.__setitem__(k, v)
     for _ in range(frame):
         sim.step_frame()
+    for name, value in controls.items():
+        getattr(sim.control, name)[None] = value
     return sim
 
 

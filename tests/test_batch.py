@@ -10,10 +10,12 @@ every run in its own process (a few seconds each); they are skipped without offs
 import csv
 import dataclasses
 import json
+import os
 import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -59,11 +61,13 @@ def shatterbox_batch(path, *flags, timeout=300):
 def interrupted_batch(folder, out, *flags, **popen):
     """Start the two-run sweep at 400 frames (long enough that the Ctrl-C lands mid-run even though a
     frame of the tiny wall steps in ~25 ms), send SIGINT once its first run has started:
-    (exit code, stderr)."""
+    (exit code, stderr, what to show if the code is wrong: the signal that ended the batch, its
+    stderr and the first run's log; Python's fault handler prints the stack of a process that
+    aborts)."""
     path = write_batch(folder, HEAD.replace(f"frames = {FRAMES}", "frames = 400") + SWEEP)
     proc = subprocess.Popen([sys.executable, "-m", "app", "batch", str(path), "--out", str(out), "--quiet",
                              *map(str, flags)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            **popen)
+                            env=dict(os.environ, PYTHONFAULTHANDLER="1"), **popen)
     first_log = out / f"{NAMES[0]}.log"
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and "Starting on arch" not in (first_log.read_text() if first_log.exists() else ""):
@@ -71,7 +75,14 @@ def interrupted_batch(folder, out, *flags, **popen):
     time.sleep(2.0)  # into the compile or the recording: either way the run ends interrupted
     proc.send_signal(signal.SIGINT)
     _, stderr = proc.communicate(timeout=180)
-    return proc.returncode, stderr
+    code = proc.returncode
+    ended = f"killed by {signal.Signals(-code).name}" if code < 0 else f"exit {code}"
+    log = first_log.read_text() if first_log.exists() else "(none)"
+    why = f"the batch: {ended}\n--- its stderr:\n{stderr}\n--- {first_log.name}:\n{log}"
+    # a Ray driver's own log (the batch with --executor ray), where Ray's C++ says why it aborted
+    for ray_log in Path("/tmp/ray/session_latest/logs").glob(f"python-core-driver-*_{proc.pid}.log"):
+        why += f"\n--- {ray_log}:\n" + "\n".join(ray_log.read_text(errors="replace").splitlines()[-40:])
+    return code, stderr, why
 
 
 def read_table(out):
@@ -123,8 +134,8 @@ def test_ctrl_c_stops_and_still_writes_the_table(offscreen, folder):
     out = folder / "out"
     # started with SIGINT ignored, as a non-interactive shell starts `shatterbox batch ... &`: the
     # batch and its runs must take the interrupt anyway
-    code, stderr = interrupted_batch(folder, out, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
-    assert code == 130, stderr
+    code, stderr, why = interrupted_batch(folder, out, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    assert code == 130, why
     rows, _ = read_table(out)
     assert [(r["run"], r["status"]) for r in rows] == [(NAMES[0], "interrupted")]
     assert "not started: " + NAMES[1] in stderr

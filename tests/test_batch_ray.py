@@ -74,8 +74,8 @@ def test_failing_run_on_ray_is_reported_and_the_other_finishes(address, folder):
 
 def test_ctrl_c_stops_ray_runs_and_still_writes_the_table(address, folder):
     out = folder / "out"
-    code, stderr = interrupted_batch(folder, out, "--executor", "ray", "--address", address)
-    assert code == 130, stderr
+    code, stderr, why = interrupted_batch(folder, out, "--executor", "ray", "--address", address)
+    assert code == 130, why
     rows, _ = read_table(out)
     assert [(r["run"], r["status"], r["exit_code"]) for r in rows] == [(NAMES[0], "interrupted", "130")]
     assert "not started: " + NAMES[1] in stderr
