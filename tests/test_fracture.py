@@ -160,7 +160,7 @@ def test_bend_bound_clears_only_bends_below_the_limit():
     limits from 0.001 to 0.3 rad; and it must clear most of the ends well inside the limit."""
     import taichi as ti
     from sim.runtime import init_taichi
-    from sim.step.forces import bend_clear, bend_exceeds
+    from sim.step.forces import bend_clear, bend_clear_bound, bend_exceeds
     from sim.step.quat import angle_between, quat_rotate, quat_rotate_inv
     init_taichi("cpu", "f32")  # the default precision, where rounding is coarsest (as this file's runs)
     rng = np.random.default_rng(7)
@@ -193,7 +193,8 @@ def test_bend_bound_clears_only_bends_below_the_limit():
             r = ti.Vector([rf[i, 0], rf[i, 1], rf[i, 2]])
             d = quat_rotate(qi, ti.Vector([db[i, 0], db[i, 1], db[i, 2]]))  # the centre line, world frame
             tilt_i = angle_between(a, r)  # as capture_reference measures it
-            res[i, 0] = ti.cast(bend_clear(d, quat_rotate(qi, a), tilt_i, lim[i]), ti.i32)
+            res[i, 0] = ti.cast(bend_clear(d, d.dot(d), quat_rotate(qi, a), bend_clear_bound(lim[i], tilt_i, a.norm_sqr())),
+                                ti.i32)
             dir_body = quat_rotate_inv(qi, d)
             res[i, 1] = ti.cast(bend_exceeds(dir_body, r, dir_body, r, lim[i]), ti.i32)
 

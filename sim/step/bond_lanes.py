@@ -22,7 +22,6 @@ import math
 
 import taichi as ti
 
-from sim.step.forces import BEND_BOUND_SLACK_RAD
 from sim.step.quat import ATAN_SHORT_SERIES_BELOW
 
 LANES = 8
@@ -39,7 +38,7 @@ N_IN = 24
 # frame loop (the host changes strengths and references only between calls)
 C_ATTACH_A, C_ATTACH_B = 0, 3  # 3 each: attachment points in the body frames
 C_REST, C_REF_STRAIN, C_REF_TWIST = 6, 7, 8
-C_TILT = 9                     # 2: the bend bound's fixed tilts
+C_BEND_BOUND = 9               # 2: the bend bounds of the two ends (sim.step.forces.bend_clear_bound)
 C_STRENGTH = 11                # p
 N_CONST = 12
 
@@ -142,17 +141,14 @@ def twist_angle(qa0, qa1, qa2, qa3, b0, b1, b2, b3, ax, ay, az):
 
 
 @ti.func
-def bend_clear(dx, dy, dz, lx, ly, lz, tilt, limit):
+def bend_clear(dx, dy, dz, dd, lx, ly, lz, bound):
     """sim.step.forces.bend_clear, lane by lane."""
-    clear_angle = limit - tilt - BEND_BOUND_SLACK_RAD
-    s = clear_angle * (1.0 - clear_angle * clear_angle * (1.0 / 6.0))
-    cx, cy, cz = cross(dx, dy, dz, lx, ly, lz)
-    return ((clear_angle > 0.0) & (clear_angle < 0.5 * math.pi) & (dot(dx, dy, dz, lx, ly, lz) > 0.0)
-            & (dot(cx, cy, cz, cx, cy, cz) < s * s * dot(dx, dy, dz, dx, dy, dz) * dot(lx, ly, lz, lx, ly, lz)))
+    dl = dot(dx, dy, dz, lx, ly, lz)
+    return (dl > 0.0) & (dl * dl > bound * dd)
 
 
 @ti.func
-def compute(inp: ti.template(), const: ti.template(), out: ti.template(), grp, grp_k, k_b, k_t, eta_b, eps_break, bend_break, twist_break):
+def compute(inp: ti.template(), const: ti.template(), out: ti.template(), grp, grp_k, k_b, k_t, eta_b, eps_break, twist_break):
     """Pass 2 for lane group grp of the buffers, group grp_k of the constants (see the module docstring)."""
     dx, dy, dz = load3(inp, grp, IN_D)
     qa0, qa1, qa2, qa3 = load4(inp, grp, IN_QA)
@@ -171,18 +167,18 @@ def compute(inp: ti.template(), const: ti.template(), out: ti.template(), grp, g
     gvx, gvy, gvz = (vbx + cbx) - (vax + cax), (vby + cby) - (vay + cay), (vbz + cbz) - (vaz + caz)
     rest = load(const, grp_k, C_REST)
     inv_rest = 1.0 / rest
-    dist = ti.sqrt(dot(dx, dy, dz, dx, dy, dz))
+    dd = dot(dx, dy, dz, dx, dy, dz)
+    dist = ti.sqrt(dd)
     strain = (dist - rest) * inv_rest
     twist_scale = 2.0 * inv_rest  # |attach_a| is half the rest length
     twist = twist_angle(qa0, qa1, qa2, qa3, qb0, qb1, qb2, qb3, aax * twist_scale, aay * twist_scale, aaz * twist_scale)
     # whether the scalar code decides the lane: it may break, or has a sleeping end
     check = load(inp, grp, IN_CHECK)
     p = load(const, grp_k, C_STRENGTH)
-    limit = bend_break * p
     clear = ((ti.abs(strain - load(const, grp_k, C_REF_STRAIN)) <= eps_break * p)
              & (ti.abs(twist - load(const, grp_k, C_REF_TWIST)) <= twist_break * p)
-             & bend_clear(dx, dy, dz, lax, lay, laz, load(const, grp_k, C_TILT), limit)
-             & bend_clear(-dx, -dy, -dz, lbx, lby, lbz, load(const, grp_k, C_TILT + 1), limit))
+             & bend_clear(dx, dy, dz, dd, lax, lay, laz, load(const, grp_k, C_BEND_BOUND))
+             & bend_clear(-dx, -dy, -dz, dd, lbx, lby, lbz, load(const, grp_k, C_BEND_BOUND + 1)))
     scalar = (check > 1.5) | ((check > 0.5) & (clear == 0))
     # the force and torques (sim.step.solver._bond_force)
     fx, fy, fz = k_b * gx + eta_b * gvx, k_b * gy + eta_b * gvy, k_b * gz + eta_b * gvz

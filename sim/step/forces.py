@@ -128,24 +128,42 @@ def spring_arms(lever_a, lever_b, gap):
 BEND_BOUND_SLACK_RAD = 1e-5
 
 
+# the cosine form's f32 rounding (its dot products, |lever|^2 = |attach|^2 up to the rotation's
+# rounding, the bound's own), as a relative margin of ~80 ulp: the bound stays on the safe side
+BEND_COS_ROUNDING = 1e-5
+
+
 @ti.func
-def bend_clear(d, lever, tilt, limit):
-    """Whether a bond end certainly bends by less than `limit` (rad), without rotating d into the
+def bend_clear_bound(limit, tilt, attach2):
+    """The threshold for bend_clear of one bond end at bend limit `limit` (rad): tilt is the
+    reference's fixed angle from the attachment point, attach2 = |attach|^2 (= |lever|^2). inf where
+    nothing can be cleared (the limit at or below the tilt, or at pi/2 and above): the exact test
+    decides. It depends only on the bond's strength and references, so the serial loop makes it
+    once per call (Scratch.bond_bend_bound) rather than once per step."""
+    clear_angle = limit - tilt - BEND_BOUND_SLACK_RAD
+    out = ti.math.inf
+    if clear_angle > 0.0 and clear_angle < 0.5 * math.pi:  # the sine is monotonic below pi / 2
+        # sin x >= x - x^3 / 6 for x >= 0 (and > 0 below pi / 2), so 1 - s^2 >= cos^2(clear angle):
+        # a threshold as safe, and three operations rather than a series
+        s = clear_angle * (1.0 - clear_angle * clear_angle * (1.0 / 6.0))
+        out = (1.0 - s * s) * attach2 * (1.0 + BEND_COS_ROUNDING)
+    return out
+
+
+@ti.func
+def bend_clear(d, dd, lever, bound):
+    """Whether a bond end certainly bends by less than its limit, without rotating d into the
     element's frame (two of the bond loop's four rotations, for the few bonds near breaking only).
+    dd = |d|^2; bound = bend_clear_bound(limit, tilt, |attach|^2).
 
     The end's bend angle is angle(d, R ref) with R its orientation and ref its reference direction;
     its lever arm is R attach, and angle(attach, ref) = tilt (fixed when the reference is taken). On
     the sphere angle(d, R ref) <= angle(d, R attach) + tilt, so angle(d, lever) < limit - tilt means
-    no bend break: the same answer as bend_exceeds wherever this says clear."""
-    clear_angle = limit - tilt - BEND_BOUND_SLACK_RAD
-    out = False
-    if clear_angle > 0.0 and clear_angle < 0.5 * math.pi:  # the sine is monotonic below pi / 2
-        # sin x >= x - x^3 / 6 for x >= 0 (and > 0 below pi / 2): a lower bound is as safe, and
-        # costs three operations rather than a series (it clears 1e-4 less of a 0.3 rad limit)
-        s = clear_angle * (1.0 - clear_angle * clear_angle * (1.0 / 6.0))
-        c = d.cross(lever)
-        out = d.dot(lever) > 0.0 and c.dot(c) < s * s * d.dot(d) * lever.dot(lever)
-    return out
+    no bend break: the same answer as bend_exceeds wherever this says clear. As a cosine,
+    (d . lever)^2 > cos^2 |d|^2 |lever|^2 with d . lever > 0: one dot product per step (the sine form it replaced took a cross
+    product, three dot products and the sine's series)."""
+    dl = d.dot(lever)
+    return dl > 0.0 and dl * dl > bound * dd
 
 
 @ti.func

@@ -37,7 +37,7 @@ import taichi as ti
 
 from sim.step import bond_lanes as lanes
 from sim.step.control import Control
-from sim.step.forces import (bend_clear, bend_exceeds, bond_state, contact_energy, floor_contact, spring_arms,
+from sim.step.forces import (bend_clear, bend_clear_bound, bend_exceeds, bond_state, contact_energy, floor_contact, spring_arms,
                               sphere_contact)
 from sim.step.model_fields import ModelFields
 from sim.step.neighbours import NeighbourGrid, ball_in_play
@@ -162,6 +162,10 @@ class Scratch:
         self.end_other = ti.field(ti.i32, 2 * mb)
         self.end_slot = ti.Vector.field(2, ti.i32, mb)
         self.end_count = ti.field(ti.i32, n)
+        # each bond's bend bound at its strength, one per end (forces.bend_clear_bound): made at the
+        # start of each call of the serial loop (the host changes strengths and references only
+        # between calls); the parallel loop makes it in the bond loop
+        self.bond_bend_bound = ti.Vector.field(2, float, mb)
         self.grid = NeighbourGrid(n, n_balls)
         # the threaded frame loop's barrier and chunk counters, each on a cache line of its own
         # (a thread spinning on a line shared with the step's constants would slow the others)
@@ -339,10 +343,9 @@ class Solver:
         if ti.static(self.threads == 1):  # on one core
             ti.loop_config(serialize=True)
             for k in range(steps):
-                if ti.static(self.lanes_on):
-                    if k == 0:  # the bonds' constants in bond loop order (sim.step.bond_lanes)
-                        for j in range(self.scratch.n_active_bonds[None]):
-                            self._pack_lane_constants(j)
+                if k == 0:  # the bonds' bend bounds; with the lanes, their constants in bond loop order
+                    for j in range(self.scratch.n_active_bonds[None]):
+                        self._pack_bond_constants(j)
                 close, opening = ti.select(k > 0, 1, 0), ti.select(k < count, 1, 0)
                 h, t_now, parity = self._clock(k, advance)
                 for i in range(self._loop_length(0)):
@@ -368,20 +371,20 @@ class Solver:
             for slot in range(self.threads * THREAD_STRIDE):
                 if slot % THREAD_STRIDE == 0:
                     t = slot // THREAD_STRIDE
-                    if ti.static(self.lanes_on):
-                        # the bonds' constants in bond loop order (sim.step.bond_lanes), shared like
-                        # a loop, on loop 2's counter (loop 1 sets it to 0 again before its use).
-                        # Inside the parallel region: a loop of its own before it made the region's
-                        # threads start late in some processes (frames 1.7x slower)
-                        length, taken = self.scratch.n_active_bonds[None], 0
-                        while True:
-                            lo = self._claim(SYNC_NEXT[1], length, t, taken)
-                            if lo < 0:
-                                break
-                            taken += 1
-                            for j in range(lo, ti.min(lo + CHUNK, length)):
-                                self._pack_lane_constants(j)
-                        self._barrier()
+                    # the bonds' bend bounds (and with the lanes their constants in bond loop
+                    # order, sim.step.bond_lanes), shared like a loop, on loop 2's counter (loop 1
+                    # sets it to 0 again before its use). Inside the parallel region: a loop of its
+                    # own before it made the region's threads start late in some processes (frames
+                    # 1.7x slower)
+                    length, taken = self.scratch.n_active_bonds[None], 0
+                    while True:
+                        lo = self._claim(SYNC_NEXT[1], length, t, taken)
+                        if lo < 0:
+                            break
+                        taken += 1
+                        for j in range(lo, ti.min(lo + CHUNK, length)):
+                            self._pack_bond_constants(j)
+                    self._barrier()
                     for k in range(steps):
                         close, opening = ti.select(k > 0, 1, 0), ti.select(k < count, 1, 0)
                         h, t_now, parity = self._clock(k, advance)
@@ -722,7 +725,7 @@ class Solver:
             top = ti.min(hi, sc.n_active_bonds[None])
             P = self.model.params
             k_b, k_t, eta_b = P.k_b[None], P.k_t[None], P.eta_b[None]
-            eps_break, bend_break, twist_break = P.eps_break[None], P.bend_break[None], P.twist_break[None]
+            eps_break, twist_break = P.eps_break[None], P.twist_break[None]
             if top > lo:
                 groups = (top - lo + lanes.LANES - 1) // lanes.LANES
                 # thread t's lanes from `slots`, its groups from `first`. The loops run over these
@@ -737,9 +740,27 @@ class Solver:
                 for g in range(first, first + groups):  # lo is a multiple of CHUNK: constants' group lo / 8 + g - first
                     if self._lane_group_live(g * lanes.LANES):
                         lanes.compute(sc.lane_in, sc.lane_const, sc.lane_out, g, lo // lanes.LANES + g - first,
-                                      k_b, k_t, eta_b, eps_break, bend_break, twist_break)
+                                      k_b, k_t, eta_b, eps_break, twist_break)
                 for j in range(slots, slots + top - lo):
                     self._lane_scatter(j // lanes.LANES, j % lanes.LANES, j, t_now)
+
+    @ti.func
+    def _pack_bond_constants(self, k):
+        """What the serial loop takes once per call for the bond at bond loop index k: its bend
+        bound, and with the lanes its constants."""
+        sc = self.scratch
+        m = sc.bond_active[k]
+        sc.bond_bend_bound[m] = self._bend_bound(m, self.control.bond_strength[m])
+        if ti.static(self.lanes_on):
+            self._pack_lane_constants(k)
+
+    @ti.func
+    def _bend_bound(self, m, p):
+        """Bond m's bend bound at strength p, both ends (forces.bend_clear_bound)."""
+        md = self.model
+        limit, tilt = md.params.bend_break[None] * p, md.bond_ref_tilt[m]
+        return ti.Vector([bend_clear_bound(limit, tilt[0], md.bond_attach_a[m].norm_sqr()),
+                          bend_clear_bound(limit, tilt[1], md.bond_attach_b[m].norm_sqr())])
 
     @ti.func
     def _pack_lane_constants(self, k):
@@ -747,15 +768,16 @@ class Solver:
         if k < sc.n_active_bonds[None]:
             m = sc.bond_active[k]
             const = ti.static(sc.lane_const)
-            attach_a, attach_b, tilt = md.bond_attach_a[m], md.bond_attach_b[m], md.bond_ref_tilt[m]
+            attach_a, attach_b = md.bond_attach_a[m], md.bond_attach_b[m]
             for c in ti.static(range(3)):
                 const[lanes.C_ATTACH_A + c][k // lanes.LANES][k % lanes.LANES] = attach_a[c]
                 const[lanes.C_ATTACH_B + c][k // lanes.LANES][k % lanes.LANES] = attach_b[c]
             const[lanes.C_REST][k // lanes.LANES][k % lanes.LANES] = md.bond_rest_length[m]
             const[lanes.C_REF_STRAIN][k // lanes.LANES][k % lanes.LANES] = md.bond_ref_strain[m]
             const[lanes.C_REF_TWIST][k // lanes.LANES][k % lanes.LANES] = md.bond_ref_twist[m]
-            const[lanes.C_TILT][k // lanes.LANES][k % lanes.LANES] = tilt[0]
-            const[lanes.C_TILT + 1][k // lanes.LANES][k % lanes.LANES] = tilt[1]
+            bound = sc.bond_bend_bound[m]  # _pack_bond_constants has just made it
+            const[lanes.C_BEND_BOUND][k // lanes.LANES][k % lanes.LANES] = bound[0]
+            const[lanes.C_BEND_BOUND + 1][k // lanes.LANES][k % lanes.LANES] = bound[1]
             const[lanes.C_STRENGTH][k // lanes.LANES][k % lanes.LANES] = self.control.bond_strength[m]
 
     @ti.func
@@ -860,12 +882,19 @@ class Solver:
         code = 0
         if c.breaking_enabled[None]:
             p = c.bond_strength[m]
-            code = self._break_code(m, strain, twist, d, lever_a, lever_b, qa, qb, p)
+            bound = ti.Vector([0.0, 0.0])
+            if ti.static(self.serial):
+                bound = self.scratch.bond_bend_bound[m]  # made at the start of this call
+            else:  # the parallel loop has no place for a pass per call: made here, every step
+                bound = self._bend_bound(m, p)
+            code = self._break_code(m, strain, twist, d, lever_a, lever_b, qa, qb, p, bound)
             if ti.static(self.sleep_on):
                 # a sleeper is a fixed end: wake it once the bond carries a good part of
                 # what would break it, so slow creep cannot snap bonds against it
                 if code == 0 and not (self._is_awake(a) and self._is_awake(b)):
-                    if self._break_code(m, strain, twist, d, lever_a, lever_b, qa, qb, p * P.wake_load[None]) != 0:
+                    wake_p = p * P.wake_load[None]
+                    if self._break_code(m, strain, twist, d, lever_a, lever_b, qa, qb, wake_p,
+                                        self._bend_bound(m, wake_p)) != 0:
                         self._wake(a)
                         self._wake(b)
         return code
@@ -895,7 +924,7 @@ class Solver:
         sc.end_torque[slot[1]] = torque_b
 
     @ti.func
-    def _break_code(self, m, strain, twist, d, lever_a, lever_b, qa, qb, p):
+    def _break_code(self, m, strain, twist, d, lever_a, lever_b, qa, qb, p, bend_bound):
         """Which criterion (1 stretch, 2 bend, 3 twist; 0 none) bond m passes at strength p,
         measured from the reference state (the settled, self-loaded wall), so a weak bond is not
         broken by the weight it already carried when the wall stood."""
@@ -903,20 +932,21 @@ class Solver:
         code = 0
         if ti.abs(strain - md.bond_ref_strain[m]) > P.eps_break[None] * p:
             code = 1
-        elif self._bends_past(m, d, lever_a, lever_b, qa, qb, P.bend_break[None] * p):
+        elif self._bends_past(m, d, lever_a, lever_b, qa, qb, P.bend_break[None] * p, bend_bound):
             code = 2
         elif ti.abs(twist - md.bond_ref_twist[m]) > P.twist_break[None] * p:
             code = 3
         return code
 
     @ti.func
-    def _bends_past(self, m, d, lever_a, lever_b, qa, qb, limit):
-        """Whether bond m bends past `limit` (rad) at either end: the bound first (bend_clear), the
-        exact angles in the ends' body frames only where it cannot tell."""
+    def _bends_past(self, m, d, lever_a, lever_b, qa, qb, limit, bound):
+        """Whether bond m bends past `limit` (rad) at either end: the bound first (bend_clear, with
+        `bound` = _bend_bound at that limit's strength), the exact angles in the ends' body frames
+        only where it cannot tell."""
         md = self.model
-        tilt = md.bond_ref_tilt[m]
+        dd = d.dot(d)
         out = False
-        if not (bend_clear(d, lever_a, tilt[0], limit) and bend_clear(-d, lever_b, tilt[1], limit)):
+        if not (bend_clear(d, dd, lever_a, bound[0]) and bend_clear(-d, dd, lever_b, bound[1])):
             out = bend_exceeds(quat_rotate_inv(qa, d), md.bond_ref_dir_a[m], quat_rotate_inv(qb, -d),
                                md.bond_ref_dir_b[m], limit)
         return out
