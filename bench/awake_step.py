@@ -50,7 +50,8 @@ def parse_variant(text: str) -> tuple[dict, list, dict]:
         elif "." in key:
             overrides.append(item)
         else:
-            raise SystemExit(f"awake_step: variant {text!r}: unknown key {key!r} (threads, lanes, breaking or section.key)")
+            raise SystemExit(f"awake_step: variant {text!r}: unknown key {key!r} "
+                             "(threads, lanes, breaking or section.key)")
     return env, overrides, controls
 
 
@@ -97,11 +98,12 @@ def main(argv=None) -> int:
     base = times[args.variants[0]]
     rows = []
     for v in args.variants:
+        sim = sims[args.variants.index(v)]
         ratios = [b / t for b, t in zip(base, times[v])]
         rows.append({"variant": v, "us_per_step_median": 1e6 * statistics.median(times[v]),
                      "us_per_step_min": 1e6 * min(times[v]), "speedup_vs_first_median": statistics.median(ratios),
                      "speedup_vs_first_per_round": ratios, "awake_median": statistics.median(awake[v]),
-                     "us_per_step": [1e6 * t for t in times[v]], "frame_loop_threads": sims[args.variants.index(v)].solver.threads})
+                     "us_per_step": [1e6 * t for t in times[v]], "frame_loop_threads": sim.solver.threads})
         print(f"{v:40s} {rows[-1]['us_per_step_median']:8.1f} us/step (min {rows[-1]['us_per_step_min']:.1f}), "
               f"x{rows[-1]['speedup_vs_first_median']:.3f} vs {args.variants[0]} (median of {args.rounds} rounds), "
               f"awake {rows[-1]['awake_median']:.0f}")

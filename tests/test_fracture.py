@@ -193,8 +193,8 @@ def test_bend_bound_clears_only_bends_below_the_limit():
             r = ti.Vector([rf[i, 0], rf[i, 1], rf[i, 2]])
             d = quat_rotate(qi, ti.Vector([db[i, 0], db[i, 1], db[i, 2]]))  # the centre line, world frame
             tilt_i = angle_between(a, r)  # as capture_reference measures it
-            res[i, 0] = ti.cast(bend_clear(d, d.dot(d), quat_rotate(qi, a), bend_clear_bound(lim[i], tilt_i, a.norm_sqr())),
-                                ti.i32)
+            bound = bend_clear_bound(lim[i], tilt_i, a.norm_sqr())
+            res[i, 0] = ti.cast(bend_clear(d, d.dot(d), quat_rotate(qi, a), bound), ti.i32)
             dir_body = quat_rotate_inv(qi, d)
             res[i, 1] = ti.cast(bend_exceeds(dir_body, r, dir_body, r, lim[i]), ti.i32)
 

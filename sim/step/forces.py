@@ -160,8 +160,8 @@ def bend_clear(d, dd, lever, bound):
     its lever arm is R attach, and angle(attach, ref) = tilt (fixed when the reference is taken). On
     the sphere angle(d, R ref) <= angle(d, R attach) + tilt, so angle(d, lever) < limit - tilt means
     no bend break: the same answer as bend_exceeds wherever this says clear. As a cosine,
-    (d . lever)^2 > cos^2 |d|^2 |lever|^2 with d . lever > 0: one dot product per step (the sine form it replaced took a cross
-    product, three dot products and the sine's series)."""
+    (d . lever)^2 > cos^2 |d|^2 |lever|^2 with d . lever > 0: one dot product per step (the sine
+    form it replaced took a cross product, three dot products and the sine's series)."""
     dl = d.dot(lever)
     return dl > 0.0 and dl * dl > bound * dd
 

@@ -37,8 +37,8 @@ import taichi as ti
 
 from sim.step import bond_lanes as lanes
 from sim.step.control import Control
-from sim.step.forces import (bend_clear, bend_clear_bound, bend_exceeds, bond_state, contact_energy, floor_contact, spring_arms,
-                              sphere_contact)
+from sim.step.forces import (bend_clear, bend_clear_bound, bend_exceeds, bond_state, contact_energy, floor_contact,
+                              spring_arms, sphere_contact)
 from sim.step.model_fields import ModelFields
 from sim.step.neighbours import NeighbourGrid, ball_in_play
 from sim.step.quat import angle_between, is_f64, quat_from_rotvec, quat_mul, quat_rotate_inv, renormalized
