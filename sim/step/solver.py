@@ -750,9 +750,10 @@ class Solver:
         bound, and with the lanes its constants."""
         sc = self.scratch
         m = sc.bond_active[k]
-        sc.bond_bend_bound[m] = self._bend_bound(m, self.control.bond_strength[m])
+        bound = self._bend_bound(m, self.control.bond_strength[m])
+        sc.bond_bend_bound[m] = bound
         if ti.static(self.lanes_on):
-            self._pack_lane_constants(k)
+            self._pack_lane_constants(k, m, bound)
 
     @ti.func
     def _bend_bound(self, m, p):
@@ -763,22 +764,21 @@ class Solver:
                           bend_clear_bound(limit, tilt[1], md.bond_attach_b[m].norm_sqr())])
 
     @ti.func
-    def _pack_lane_constants(self, k):
-        sc, md = self.scratch, self.model
-        if k < sc.n_active_bonds[None]:
-            m = sc.bond_active[k]
-            const = ti.static(sc.lane_const)
-            attach_a, attach_b = md.bond_attach_a[m], md.bond_attach_b[m]
-            for c in ti.static(range(3)):
-                const[lanes.C_ATTACH_A + c][k // lanes.LANES][k % lanes.LANES] = attach_a[c]
-                const[lanes.C_ATTACH_B + c][k // lanes.LANES][k % lanes.LANES] = attach_b[c]
-            const[lanes.C_REST][k // lanes.LANES][k % lanes.LANES] = md.bond_rest_length[m]
-            const[lanes.C_REF_STRAIN][k // lanes.LANES][k % lanes.LANES] = md.bond_ref_strain[m]
-            const[lanes.C_REF_TWIST][k // lanes.LANES][k % lanes.LANES] = md.bond_ref_twist[m]
-            bound = sc.bond_bend_bound[m]  # _pack_bond_constants has just made it
-            const[lanes.C_BEND_BOUND][k // lanes.LANES][k % lanes.LANES] = bound[0]
-            const[lanes.C_BEND_BOUND + 1][k // lanes.LANES][k % lanes.LANES] = bound[1]
-            const[lanes.C_STRENGTH][k // lanes.LANES][k % lanes.LANES] = self.control.bond_strength[m]
+    def _pack_lane_constants(self, k, m, bound):
+        """Bond m's constants, with its bend bound, into lane k of the lanes' constants (bond loop order)."""
+        md = self.model
+        const = ti.static(self.scratch.lane_const)
+        grp, lane = k // lanes.LANES, k % lanes.LANES
+        attach_a, attach_b = md.bond_attach_a[m], md.bond_attach_b[m]
+        for c in ti.static(range(3)):
+            const[lanes.C_ATTACH_A + c][grp][lane] = attach_a[c]
+            const[lanes.C_ATTACH_B + c][grp][lane] = attach_b[c]
+        const[lanes.C_REST][grp][lane] = md.bond_rest_length[m]
+        const[lanes.C_REF_STRAIN][grp][lane] = md.bond_ref_strain[m]
+        const[lanes.C_REF_TWIST][grp][lane] = md.bond_ref_twist[m]
+        const[lanes.C_BEND_BOUND][grp][lane] = bound[0]
+        const[lanes.C_BEND_BOUND + 1][grp][lane] = bound[1]
+        const[lanes.C_STRENGTH][grp][lane] = self.control.bond_strength[m]
 
     @ti.func
     def _lane_bond(self, k, top):
