@@ -81,16 +81,18 @@ def main(argv=None) -> int:
     ap.add_argument("--variants", nargs="+", default=["threads=1", "threads=0"])
     ap.add_argument("--out", default="awake_step")
     args = ap.parse_args(argv)
-    sims = [make_variant(str(ROOT / args.scene) if not Path(args.scene).is_absolute() else args.scene, v, args.frame)
-            for v in args.variants]
-    for sim in sims:  # compile every variant's kernels for the window's step count before timing
+    if len(set(args.variants)) != len(args.variants):
+        raise SystemExit("awake_step: each variant once")
+    scene = str(ROOT / args.scene)  # an absolute --scene stays as it is
+    sims = {v: make_variant(scene, v, args.frame) for v in args.variants}
+    for sim in sims.values():  # compile every variant's kernels for the window's step count before timing
         sim.step(args.window)
     times = {v: [] for v in args.variants}
     awake = {v: [] for v in args.variants}
     for r in range(args.rounds):
         order = args.variants if r % 2 == 0 else args.variants[::-1]  # neither always goes first
         for v in order:
-            sim = sims[args.variants.index(v)]
+            sim = sims[v]
             t0 = time.perf_counter()
             sim.step(args.window)  # ends with the host's one wait for the device
             times[v].append((time.perf_counter() - t0) / args.window)
@@ -98,7 +100,7 @@ def main(argv=None) -> int:
     base = times[args.variants[0]]
     rows = []
     for v in args.variants:
-        sim = sims[args.variants.index(v)]
+        sim = sims[v]
         ratios = [b / t for b, t in zip(base, times[v])]
         rows.append({"variant": v, "us_per_step_median": 1e6 * statistics.median(times[v]),
                      "us_per_step_min": 1e6 * min(times[v]), "speedup_vs_first_median": statistics.median(ratios),
@@ -108,7 +110,7 @@ def main(argv=None) -> int:
               f"x{rows[-1]['speedup_vs_first_median']:.3f} vs {args.variants[0]} (median of {args.rounds} rounds), "
               f"awake {rows[-1]['awake_median']:.0f}")
     path = save_results(args.out, stamped(scene=args.scene, frame=args.frame, window=args.window, rounds=args.rounds,
-                                          dt_s=sims[0].dt, rows=rows))
+                                          dt_s=sims[args.variants[0]].dt, rows=rows))
     print(f"wrote {path}")
     return 0
 
